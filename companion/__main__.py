@@ -1,0 +1,33 @@
+"""``python -m companion``: the on-vehicle app's commands (SPEC §5.2)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="companion", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    bench = sub.add_parser("bench", help="performance figures of SPEC §6, side by side")
+    bench.add_argument("--json", dest="json_out", help="write the figures as JSON here")
+    bench.add_argument("--scenario", help="scenario for the emulator real-time factor")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = _parser().parse_args(argv)
+    if args.command == "bench":
+        from companion.bench import format_report, run_bench
+
+        figures = run_bench(args.scenario)
+        print(format_report(figures))
+        if args.json_out:
+            out = Path(args.json_out)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps(figures, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

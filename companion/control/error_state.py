@@ -1,0 +1,159 @@
+"""The SDRE error state X (eq. 2–6) for the automaton's current reference.
+
+Errors are reference − UAV (the paper's rover − drone), rotated into the
+UAV's heading frame (yaw only: the attitude loop keeps roll and pitch small,
+and the heading frame is what the pitch/roll mapping of eq. 12–13 needs).
+
+The reference depends on the mode:
+  * HOVER_TRACK — a station fixed in the rover's frame (paper: 8 m behind,
+    ±4 m to the side, 10 m above), moving with the rover, so the UAV keeps
+    the rover in view and out of the way; or, for the UAV that is cleared
+    but waiting for a safe stretch, close behind the pad at the height it
+    holds (``CloseTrack``);
+  * TAKEOFF, GOAL — a fixed waypoint, given as the estimate itself;
+  * LAND — the pad centre, but the altitude reference is gated by a glide
+    cone: the UAV may be at most ``cone_slope`` × (horizontal error −
+    ``capture_radius_m``) above the pad, so it descends only as it closes in
+    and the target stays ahead of the forward-tilted camera. The horizontal
+    error counts ``closing_lookahead_s`` of relative motion on top, so a UAV
+    still sliding over the pad is not yet 'there'. Once inside the
+    capture radius the reference sits ``sink_m`` below the pad so the UAV
+    touches down instead of approaching the surface asymptotically; the
+    descent speed itself is bounded by ``vertical_reference``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.control.vertical_reference import VerticalReference
+from companion.messages import FlightMode, TargetEstimate, VehicleTelemetry
+
+
+@dataclass(frozen=True)
+class GlideCone:
+    cone_slope: float = 1.0
+    capture_radius_m: float = 0.25
+    sink_m: float = 0.4
+    closing_lookahead_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class CloseTrack:
+    """How a cleared UAV waits out an unsafe stretch (paper Fig. 5a, hover-track).
+
+    It holds the height it had when the flag dropped (within
+    [``min_height_m``, its station height]) and follows the pad from behind
+    at ``behind_per_height`` × height (at least ``min_behind_m``), which keeps
+    the pad ahead of the forward-tilted camera and lets the next safe
+    stretch finish the descent instead of starting it again from 10 m — the
+    paper lands on sides as short as 2 m this way.
+    """
+
+    min_height_m: float = 1.0
+    behind_per_height: float = 0.2
+    min_behind_m: float = 0.2
+
+
+@dataclass(frozen=True)
+class Station:
+    """Where a UAV waits: in the rover's frame (x forward, y left), height above the pad."""
+
+    behind_m: float = 8.0
+    left_m: float = 0.0
+    height_m: float = 10.0
+
+
+def rotate_to_heading(vec_x: float, vec_y: float, yaw_rad: float) -> tuple[float, float]:
+    """World (x, y) → the frame turned by ``yaw_rad`` (x along the heading)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return c * vec_x + s * vec_y, -s * vec_x + c * vec_y
+
+
+def wrap_angle(angle_rad: float) -> float:
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _behind_rover(
+    rel_p: np.ndarray, rel_v: np.ndarray, estimate: TargetEstimate, behind_m: float, left_m: float
+) -> None:
+    """Shift pad-relative position/velocity (in place) to a point fixed in the rover's frame."""
+    c, s = math.cos(estimate.rover_heading_rad), math.sin(estimate.rover_heading_rad)
+    off_x = -behind_m * c - left_m * s
+    off_y = -behind_m * s + left_m * c
+    omega = estimate.rover_yaw_rate_radps
+    rel_p += np.array([off_x, off_y, 0.0])
+    rel_v += np.array([-omega * off_y, omega * off_x, 0.0])
+
+
+def reference_offset(
+    mode: FlightMode,
+    estimate: TargetEstimate,
+    station: Station,
+    cone: GlideCone,
+    hold_height_m: float | None = None,
+    close: CloseTrack | None = None,
+) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """Reference − UAV position and velocity (world frame), and the target height above the pad.
+
+    ``hold_height_m`` is the height the UAV had when it entered this mode:
+    the ceiling of a descent in LAND, the height held in HOVER_TRACK while
+    cleared; ``None`` in HOVER_TRACK means "not cleared: go to the station".
+
+    The height is ``None`` for waypoint modes, whose z error is already in
+    the estimate; otherwise the vertical components returned are relative to
+    the pad and the caller regulates to the (rate-limited) target height.
+    """
+    rel_p = np.array(estimate.rel_position_m, dtype=float)
+    rel_v = np.array(estimate.rel_velocity_mps, dtype=float)
+    if mode in (FlightMode.TAKEOFF, FlightMode.GOAL):
+        return rel_p, rel_v, None  # the estimate already points at the waypoint
+    if mode is FlightMode.LAND:
+        horizontal = math.hypot(rel_p[0], rel_p[1])
+        closing = math.hypot(rel_v[0], rel_v[1]) * cone.closing_lookahead_s
+        gate = max(0.0, horizontal + closing - cone.capture_radius_m)
+        target_height = cone.cone_slope * gate if gate > 0.0 else -cone.sink_m
+        # The cone is followed both ways (a UAV that falls behind climbs back
+        # up to it), but never above the height the descent started from.
+        ceiling = -rel_p[2] if hold_height_m is None else hold_height_m
+        return rel_p, rel_v, min(ceiling, target_height)
+    if hold_height_m is not None and close is not None:
+        # HOVER_TRACK while cleared: stay close, at the held height.
+        height = min(station.height_m, max(close.min_height_m, hold_height_m))
+        behind = max(close.min_behind_m, close.behind_per_height * height)
+        _behind_rover(rel_p, rel_v, estimate, behind, 0.0)
+        return rel_p, rel_v, height
+    # HOVER_TRACK, not cleared: wait at the station.
+    _behind_rover(rel_p, rel_v, estimate, station.behind_m, station.left_m)
+    return rel_p, rel_v, station.height_m
+
+
+def error_state(
+    mode: FlightMode,
+    telemetry: VehicleTelemetry,
+    estimate: TargetEstimate,
+    station: Station,
+    cone: GlideCone,
+    vertical: VerticalReference,
+    hold_height_m: float | None = None,
+    close: CloseTrack | None = None,
+) -> np.ndarray:
+    """X = [e_x, ė_x, e_y, ė_y, e_z, ė_z, e_ψ] in the UAV's heading frame."""
+    rel_p, rel_v, target_height = reference_offset(
+        mode, estimate, station, cone, hold_height_m, close
+    )
+    if target_height is None:
+        vertical.reset()
+        e_z, e_z_dot = rel_p[2], rel_v[2]
+    else:
+        height = -rel_p[2]
+        ref_height, ref_rate = vertical.update(telemetry.t_s, target_height, height)
+        e_z, e_z_dot = ref_height - height, ref_rate + rel_v[2]
+    yaw = telemetry.yaw_rad
+    e_x, e_y = rotate_to_heading(rel_p[0], rel_p[1], yaw)
+    v_x, v_y = rotate_to_heading(rel_v[0], rel_v[1], yaw)
+    e_yaw = wrap_angle(estimate.rover_heading_rad - yaw)
+    return np.array([e_x, v_x, e_y, v_y, e_z, e_z_dot, e_yaw])

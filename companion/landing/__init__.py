@@ -1,0 +1,1 @@
+"""The per-UAV landing automaton (paper Fig. 5a)."""

@@ -1,0 +1,76 @@
+"""The per-UAV hybrid automaton of the paper's Fig. 5a, and what follows touchdown.
+
+HOVER_TRACK ↔ LAND is switched by the rover: LAND only while the rover says
+landing is safe *and* this UAV is the one cleared; if either drops during the
+descent the UAV goes back to HOVER_TRACK (climbing back to its station) —
+unless it is already below ``commit_height_m`` over the pad, where turning
+back is more dangerous than finishing. Touchdown (the autopilot's landed
+state) ends LAND. With a goal, the UAV then waits, takes off and flies to it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from companion.messages import (
+    FlightMode,
+    LandingFlag,
+    ModeTransition,
+    TargetEstimate,
+    VehicleTelemetry,
+)
+
+
+@dataclass(frozen=True)
+class AutomatonConfig:
+    commit_height_m: float = 0.5
+    wait_after_landing_s: float = 2.0
+    has_goal: bool = False
+
+
+class LandingAutomaton:
+    def __init__(self, uav_id: int, config: AutomatonConfig) -> None:
+        self.uav_id = uav_id
+        self.config = config
+        self.mode = FlightMode.HOVER_TRACK
+        self._landed_at_s: float | None = None
+
+    def _switch(self, t_s: float, to_mode: FlightMode, reason: str) -> ModeTransition:
+        transition = ModeTransition(t_s, self.uav_id, self.mode, to_mode, reason)
+        self.mode = to_mode
+        return transition
+
+    def cleared_to_land(self, flag: LandingFlag | None) -> bool:
+        return flag is not None and flag.safe and flag.cleared_uav_id == self.uav_id
+
+    def update(
+        self,
+        telemetry: VehicleTelemetry,
+        flag: LandingFlag | None,
+        estimate: TargetEstimate | None,
+    ) -> ModeTransition | None:
+        """Advance on one control cycle's inputs; returns the switch if one happened."""
+        t_s, mode = telemetry.t_s, self.mode
+        tracking = estimate is not None and estimate.valid
+        if mode is FlightMode.HOVER_TRACK:
+            if self.cleared_to_land(flag) and tracking:
+                return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
+        elif mode is FlightMode.LAND:
+            if telemetry.landed:
+                self._landed_at_s = t_s
+                return self._switch(t_s, FlightMode.LANDED, "touchdown")
+            height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
+            if not self.cleared_to_land(flag) and height > self.config.commit_height_m:
+                reason = "rover: unsafe" if flag is not None and not flag.safe else "not cleared"
+                return self._switch(t_s, FlightMode.HOVER_TRACK, f"abort: {reason}")
+        elif mode is FlightMode.LANDED and self.config.has_goal:
+            assert self._landed_at_s is not None
+            if t_s - self._landed_at_s >= self.config.wait_after_landing_s:
+                return self._switch(t_s, FlightMode.TAKEOFF, "waited on the pad")
+        return None
+
+    def reach_goal(self, t_s: float) -> ModeTransition | None:
+        """The take-off climb is done: head for the goal."""
+        if self.mode is FlightMode.TAKEOFF:
+            return self._switch(t_s, FlightMode.GOAL, "take-off complete")
+        return None

@@ -1,0 +1,75 @@
+"""``python -m emulator``: run a scenario and score it (SPEC §5.2).
+
+Exit status: 0 when every UAV landed, 1 when any did not, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from emulator.scenario_loader import ESTIMATORS, ScenarioError, load_scenario
+
+EXIT_LANDED, EXIT_NOT_LANDED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="emulator", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="fly a scenario and score the landings")
+    run.add_argument("scenario", help="scenario TOML file (SPEC §5.1)")
+    run.add_argument("--mode", choices=("fast", "hil"), default="fast")
+    run.add_argument("--json", dest="json_out", help="write the result JSON here")
+    run.add_argument("--plot", dest="plot_out", help="write the tracks/errors figure here (PNG)")
+    run.add_argument("--log", dest="log_out", help="record the run to this MCAP file")
+    run.add_argument("--estimator", choices=ESTIMATORS, help="override the scenario's estimator")
+    run.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    return parser
+
+
+def _run(args: argparse.Namespace) -> int:
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f"emulator: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.mode == "hil":
+        print("emulator: --mode hil is not available in this build yet", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.log_out:
+        print("emulator: --log is not available in this build yet", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    from emulator.fast_runner import EstimatorUnavailableError, run_fast
+
+    try:
+        result, trace = run_fast(scenario, args.estimator)
+    except EstimatorUnavailableError as exc:
+        print(f"emulator: {args.scenario}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.json_out:
+        out = Path(args.json_out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result.to_json(), indent=2) + "\n")
+    if args.plot_out:
+        from emulator.run_plot import plot_run
+
+        plot_run(result, trace, args.plot_out)
+    if not args.quiet:
+        print(result.summary())
+        if args.plot_out:
+            print(f"  plot: {args.plot_out}")
+        if args.json_out:
+            print(f"  json: {args.json_out}")
+    return EXIT_LANDED if result.success else EXIT_NOT_LANDED
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = _parser().parse_args(argv)
+    if args.command == "run":
+        raise SystemExit(_run(args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,344 @@
+"""Fast mode: the whole cooperative landing in one process on the simulated clock.
+
+The emulator owns the world (rover motion, airframes, wind, contact and
+scoring); the companion's real objects (controller, automaton) and the
+rover's real landing policy and queue run in the loop unchanged. The run is
+a pure function of the scenario and its seed: no wall clock, no global
+random state.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.control.attitude_mapping import AttitudeLimits
+from companion.control.error_state import Station
+from companion.control.landing_controller import ControllerConfig, SdreLandingController
+from companion.landing.automaton import AutomatonConfig, LandingAutomaton
+from companion.messages import (
+    AttitudeSetpoint,
+    FlightMode,
+    LandingFlag,
+    ModeTransition,
+    RoverState,
+    TargetEstimate,
+    VehicleTelemetry,
+)
+from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
+from emulator.result import RunResult, UavResult
+from emulator.rover_motion import RoverMotion
+from emulator.scenario import Scenario, UavSpec
+from emulator.touchdown import Contact, ContactKind, detect_contact
+from emulator.truth_estimator import truth_estimate
+from emulator.wind import WindField
+from rover_link.landing_policy import LandingSafetyPolicy, SafetyThresholds
+from rover_link.landing_queue import LandingQueue
+
+SUPPORTED_ESTIMATORS = ("truth",)
+TAKEOFF_CLIMB_M = 3.0
+
+
+class EstimatorUnavailableError(ValueError):
+    """The scenario asks for an estimator this build cannot run in fast mode."""
+
+
+@dataclass
+class UavTrace:
+    """What the plots need, sampled at the control rate."""
+
+    t_s: list[float] = field(default_factory=list)
+    position_m: list[tuple[float, float, float]] = field(default_factory=list)
+    rel_position_m: list[tuple[float, float, float]] = field(default_factory=list)
+    rel_velocity_mps: list[tuple[float, float, float]] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
+    transitions: list[ModeTransition] = field(default_factory=list)
+    contact: Contact | None = None
+
+
+@dataclass
+class RunTrace:
+    t_s: list[float] = field(default_factory=list)
+    rover_position_m: list[tuple[float, float, float]] = field(default_factory=list)
+    rover_heading_rad: list[float] = field(default_factory=list)
+    landing_safe: list[bool] = field(default_factory=list)
+    uavs: dict[int, UavTrace] = field(default_factory=dict)
+
+
+def start_state(spec: UavSpec, rover: RoverState) -> QuadrotorState:
+    """Hovering at ``offset_m`` in the rover's frame at t = 0, facing the rover's heading."""
+    c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
+    ox, oy, oz = spec.offset_m
+    position = np.array(
+        [rover.position_m[0] + c * ox - s * oy, rover.position_m[1] + s * ox + c * oy, oz]
+    )
+    return QuadrotorState(position, np.zeros(3), yaw_rad=rover.heading_rad)
+
+
+class EmulatedUav:
+    """One UAV in fast mode: its airframe (emulator) and its companion (real objects)."""
+
+    def __init__(self, spec: UavSpec, scenario: Scenario, rover: RoverState) -> None:
+        self.spec = spec
+        vehicle = scenario.vehicle
+        self.airframe = PointMassQuadrotor(vehicle, start_state(spec, rover))
+        pad_height = scenario.rover.pad_height_m
+        station = Station(
+            behind_m=-spec.offset_m[0],
+            left_m=spec.offset_m[1],
+            height_m=spec.offset_m[2] - pad_height,
+        )
+        limits = AttitudeLimits(
+            max_tilt_deg=vehicle.max_tilt_deg, hover_thrust=vehicle.hover_thrust
+        )
+        self.controller = SdreLandingController(ControllerConfig(limits=limits), station)
+        self.automaton = LandingAutomaton(
+            spec.id, AutomatonConfig(has_goal=spec.goal_m is not None)
+        )
+        self.setpoint = AttitudeSetpoint(
+            0.0, 0.0, 0.0, rover.heading_rad, 0.0, vehicle.hover_thrust
+        )
+        self.result = UavResult(id=spec.id)
+        self.trace = UavTrace()
+        self.on_pad = False
+        self.finished = False
+        self.takeoff_from_m: np.ndarray | None = None
+        self.pad_offset_m: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def airborne(self) -> bool:
+        return not self.on_pad and not self.finished
+
+    def telemetry(self, t_s: float) -> VehicleTelemetry:
+        return self.airframe.telemetry(t_s, armed=not self.on_pad, landed=self.on_pad)
+
+    def waypoint_estimate(self, telemetry: VehicleTelemetry) -> TargetEstimate:
+        """The reference for TAKEOFF / GOAL, in the estimate's form."""
+        pos = np.array(telemetry.position_m)
+        if self.automaton.mode is FlightMode.TAKEOFF:
+            assert self.takeoff_from_m is not None
+            target = self.takeoff_from_m + np.array([0.0, 0.0, TAKEOFF_CLIMB_M])
+        else:
+            assert self.spec.goal_m is not None
+            target = np.array(self.spec.goal_m, dtype=float)
+        rel = target - pos
+        vel = np.array(telemetry.velocity_mps)
+        return TargetEstimate(
+            t_s=telemetry.t_s,
+            source="waypoint",
+            rel_position_m=(float(rel[0]), float(rel[1]), float(rel[2])),
+            rel_velocity_mps=(float(-vel[0]), float(-vel[1]), float(-vel[2])),
+            rover_acceleration_mps2=(0.0, 0.0, 0.0),
+            rover_heading_rad=telemetry.yaw_rad,
+            rover_yaw_rate_radps=0.0,
+        )
+
+
+class FastRun:
+    """One fast-mode run; ``run()`` returns the result and the trace for plotting."""
+
+    def __init__(self, scenario: Scenario, estimator: str | None = None) -> None:
+        self.scenario = scenario
+        self.estimator = estimator or scenario.estimator
+        if self.estimator not in SUPPORTED_ESTIMATORS:
+            raise EstimatorUnavailableError(
+                f"estimator {self.estimator!r} is not available in fast mode yet "
+                f"(available: {', '.join(SUPPORTED_ESTIMATORS)}); run with --estimator truth"
+            )
+        self.rover_motion = RoverMotion(scenario.rover)
+        rover0 = self.rover_motion.state_at(0.0)
+        seeds = np.random.SeedSequence(scenario.seed).spawn(len(scenario.uavs))
+        self.uavs = [EmulatedUav(spec, scenario, rover0) for spec in scenario.uavs]
+        self.winds = [
+            WindField(scenario.disturbance, np.random.default_rng(seed)) for seed in seeds
+        ]
+        landing = scenario.landing
+        self.policy = LandingSafetyPolicy(
+            SafetyThresholds(
+                policy=landing.policy,
+                max_yaw_rate_dps=landing.max_yaw_rate_dps,
+                max_accel_mps2=landing.max_accel_mps2,
+                settle_s=landing.settle_s,
+                headings_deg=landing.headings_deg,
+                heading_tolerance_deg=landing.heading_tolerance_deg,
+            )
+        )
+        self.queue = LandingQueue([u.spec.id for u in self.uavs])
+        self.trace = RunTrace(uavs={u.spec.id: u.trace for u in self.uavs})
+        self.min_separation_m = math.inf
+        self.flag_seq = 0
+
+    def _landing_flag(self, rover: RoverState) -> LandingFlag:
+        self.flag_seq += 1
+        return LandingFlag(
+            t_s=rover.t_s,
+            safe=self.policy.update(rover),
+            cleared_uav_id=self.queue.cleared,
+            queue=self.queue.order,
+            seq=self.flag_seq,
+        )
+
+    def _control(self, uav: EmulatedUav, rover: RoverState, flag: LandingFlag) -> None:
+        telemetry = uav.telemetry(rover.t_s)
+        mode = uav.automaton.mode
+        estimate = truth_estimate(rover, telemetry)
+        transition = uav.automaton.update(telemetry, flag, estimate)
+        if transition is not None:
+            self._on_transition(uav, transition, telemetry)
+        mode = uav.automaton.mode
+        if mode is FlightMode.TAKEOFF and telemetry.position_m[2] >= (
+            uav.takeoff_from_m[2] + TAKEOFF_CLIMB_M - 0.3  # type: ignore[index]
+        ):
+            transition = uav.automaton.reach_goal(rover.t_s)
+            if transition is not None:
+                self._on_transition(uav, transition, telemetry)
+            mode = uav.automaton.mode
+        if mode in (FlightMode.HOVER_TRACK, FlightMode.LAND):
+            cleared = flag.cleared_uav_id == uav.spec.id
+            _, uav.setpoint = uav.controller.step(mode, telemetry, estimate, cleared)
+        elif mode in (FlightMode.TAKEOFF, FlightMode.GOAL):
+            _, uav.setpoint = uav.controller.step(mode, telemetry, uav.waypoint_estimate(telemetry))
+        tr = uav.trace
+        tr.t_s.append(rover.t_s)
+        tr.position_m.append(telemetry.position_m)
+        tr.rel_position_m.append(estimate.rel_position_m)
+        tr.rel_velocity_mps.append(estimate.rel_velocity_mps)
+        tr.mode.append(mode.value)
+
+    def _on_transition(
+        self, uav: EmulatedUav, transition: ModeTransition, telemetry: VehicleTelemetry
+    ) -> None:
+        uav.trace.transitions.append(transition)
+        if transition.from_mode is FlightMode.LAND and transition.to_mode is FlightMode.HOVER_TRACK:
+            uav.result.aborts += 1
+        if transition.to_mode is FlightMode.TAKEOFF:
+            uav.on_pad = False
+            uav.takeoff_from_m = np.array(telemetry.position_m)
+            uav.controller.observer.reset()
+        if transition.to_mode is FlightMode.GOAL:
+            self.queue.release(uav.spec.id)
+
+    def _physics(self, uav: EmulatedUav, wind_index: int, rover: RoverState, dt: float) -> None:
+        if uav.finished:
+            return
+        if uav.on_pad:
+            uav.airframe.rest_on(rover.position_m[2], np.array(rover.velocity_mps))
+            c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
+            ox, oy = uav.pad_offset_m
+            state = uav.airframe.state
+            state.position_m[0] = rover.position_m[0] + c * ox - s * oy
+            state.position_m[1] = rover.position_m[1] + s * ox + c * oy
+            return
+        previous_z = float(uav.airframe.state.position_m[2])
+        wind = self.winds[wind_index].step(dt)
+        uav.airframe.step(uav.setpoint, wind, dt)
+        state = uav.airframe.state
+        contact = detect_contact(
+            rover.t_s,
+            state.position_m,
+            state.velocity_mps,
+            rover,
+            self.scenario.rover.pad_size_m,
+            self.scenario.vehicle.max_touchdown_speed_mps,
+            previous_z,
+        )
+        if contact is not None and uav.automaton.mode not in (FlightMode.TAKEOFF, FlightMode.GOAL):
+            self._on_contact(uav, contact, rover)
+
+    def _on_contact(self, uav: EmulatedUav, contact: Contact, rover: RoverState) -> None:
+        result = uav.result
+        uav.trace.contact = contact
+        if result.touchdown_offset_m is None:
+            result.outcome = contact.kind.value
+            result.touchdown_offset_m = contact.offset_m
+            result.touchdown_error_m = contact.error_m
+            result.touchdown_rel_speed_mps = contact.rel_speed_mps
+            result.time_to_land_s = contact.t_s
+            result.landed = contact.kind is ContactKind.LANDED
+            if not result.landed:
+                result.reason = {
+                    ContactKind.HARD_LANDING: "touched the pad faster than the limit",
+                    ContactKind.HIT_ROVER: "hit the rover outside the pad",
+                    ContactKind.OFF_PAD: "touched the ground off the pad",
+                }.get(contact.kind, "")
+        if contact.kind in (ContactKind.LANDED, ContactKind.HARD_LANDING):
+            uav.on_pad = True
+            uav.pad_offset_m = contact.offset_m
+            self.queue.landed(uav.spec.id)
+            if uav.spec.goal_m is None or contact.kind is ContactKind.HARD_LANDING:
+                uav.finished = contact.kind is ContactKind.HARD_LANDING
+                if uav.spec.goal_m is None:
+                    self.queue.release(uav.spec.id)
+            if contact.kind is ContactKind.HARD_LANDING:
+                self.queue.release(uav.spec.id)
+        else:
+            uav.finished = True
+            self.queue.release(uav.spec.id)
+
+    def _update_separation(self) -> None:
+        airborne = [u for u in self.uavs if u.airborne]
+        for i, a in enumerate(airborne):
+            for b in airborne[i + 1 :]:
+                d = float(np.linalg.norm(a.airframe.state.position_m - b.airframe.state.position_m))
+                self.min_separation_m = min(self.min_separation_m, d)
+
+    def _done(self) -> bool:
+        for uav in self.uavs:
+            if uav.finished:
+                continue
+            if uav.result.touchdown_offset_m is None:
+                return False
+            if uav.spec.goal_m is not None and uav.automaton.mode is not FlightMode.GOAL:
+                return False
+        return True
+
+    def run(self) -> tuple[RunResult, RunTrace]:
+        wall_start = time.perf_counter()
+        sim = self.scenario.sim
+        dt = sim.physics_dt_s
+        steps_per_control = max(1, round(1.0 / (sim.control_rate_hz * dt)))
+        max_steps = math.ceil(self.scenario.max_time_s / dt)
+        step = 0
+        t_s = 0.0
+        while step < max_steps:
+            t_s = step * dt
+            rover = self.rover_motion.state_at(t_s)
+            if step % steps_per_control == 0:
+                flag = self._landing_flag(rover)
+                for uav in self.uavs:
+                    if not uav.finished:
+                        self._control(uav, rover, flag)
+                self._update_separation()
+                self.trace.t_s.append(t_s)
+                self.trace.rover_position_m.append(rover.position_m)
+                self.trace.rover_heading_rad.append(rover.heading_rad)
+                self.trace.landing_safe.append(flag.safe)
+                if self._done():
+                    break
+            step += 1
+            rover_next = self.rover_motion.state_at(step * dt)
+            for index, uav in enumerate(self.uavs):
+                self._physics(uav, index, rover_next, dt)
+        for uav in self.uavs:
+            if uav.result.touchdown_offset_m is None:
+                limit = self.scenario.max_time_s
+                uav.result.reason = f"no touchdown within max_time_s = {limit:g} s"
+        result = RunResult(
+            scenario=self.scenario.name,
+            mode="fast",
+            estimator=self.estimator,
+            seed=self.scenario.seed,
+            sim_time_s=round(t_s, 6),
+            wall_time_s=time.perf_counter() - wall_start,
+            uavs=[u.result for u in self.uavs],
+            landing_order=list(self.queue.landed_order),
+            min_separation_m=None if len(self.uavs) < 2 else self.min_separation_m,
+        )
+        return result, self.trace
+
+
+def run_fast(scenario: Scenario, estimator: str | None = None) -> tuple[RunResult, RunTrace]:
+    return FastRun(scenario, estimator).run()

@@ -1,0 +1,87 @@
+"""The result of one run, and its JSON form (SPEC §5.3: keys are a contract)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class UavResult:
+    id: int
+    landed: bool = False
+    outcome: str = "timeout"
+    touchdown_offset_m: tuple[float, float] | None = None
+    touchdown_error_m: float | None = None
+    touchdown_rel_speed_mps: float | None = None
+    time_to_land_s: float | None = None
+    aborts: int = 0
+    reason: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        offset = self.touchdown_offset_m
+        return {
+            "id": self.id,
+            "landed": self.landed,
+            "outcome": self.outcome,
+            "touchdown_offset_m": None if offset is None else [offset[0], offset[1]],
+            "touchdown_error_m": self.touchdown_error_m,
+            "touchdown_rel_speed_mps": self.touchdown_rel_speed_mps,
+            "time_to_land_s": self.time_to_land_s,
+            "aborts": self.aborts,
+            "reason": self.reason,
+        }
+
+
+@dataclass
+class RunResult:
+    scenario: str
+    mode: str
+    estimator: str
+    seed: int
+    sim_time_s: float
+    wall_time_s: float
+    uavs: list[UavResult]
+    landing_order: list[int] = field(default_factory=list)
+    min_separation_m: float | None = None
+
+    @property
+    def success(self) -> bool:
+        return all(u.landed for u in self.uavs)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "mode": self.mode,
+            "estimator": self.estimator,
+            "seed": self.seed,
+            "success": self.success,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "landing_order": list(self.landing_order),
+            "min_separation_m": self.min_separation_m,
+            "uavs": [u.to_json() for u in self.uavs],
+        }
+
+    def summary(self) -> str:
+        """A few lines a person reads after a run."""
+        verdict = "SUCCESS" if self.success else "FAILED"
+        lines = [
+            f"{self.scenario} [{self.mode}, estimator={self.estimator}, seed={self.seed}]: "
+            f"{verdict} — {self.sim_time_s:.1f} s simulated in {self.wall_time_s:.2f} s wall"
+        ]
+        for u in self.uavs:
+            if u.touchdown_offset_m is not None:
+                ox, oy = u.touchdown_offset_m
+                lines.append(
+                    f"  UAV {u.id}: {u.outcome} at t={u.time_to_land_s:.1f} s, "
+                    f"offset ({ox:+.3f}, {oy:+.3f}) m, error {u.touchdown_error_m:.3f} m, "
+                    f"relative speed {u.touchdown_rel_speed_mps:.2f} m/s, aborts {u.aborts}"
+                )
+            else:
+                lines.append(f"  UAV {u.id}: {u.outcome} — {u.reason}")
+        if self.landing_order:
+            lines.append(f"  landing order: {self.landing_order}")
+        if self.min_separation_m is not None:
+            lines.append(f"  min separation between UAVs: {self.min_separation_m:.2f} m")
+        return "\n".join(lines)

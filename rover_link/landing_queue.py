@@ -1,0 +1,31 @@
+"""The landing order for several UAVs sharing one pad (paper §VI.B).
+
+One UAV is cleared at a time. The queue advances when the cleared UAV has
+landed and left the pad again (or is out of the game: failed, aborted for
+good); only then is the pad free for the next.
+"""
+
+from __future__ import annotations
+
+
+class LandingQueue:
+    def __init__(self, uav_ids: list[int]) -> None:
+        self._waiting: list[int] = sorted(uav_ids)
+        self.landed_order: list[int] = []
+
+    @property
+    def cleared(self) -> int | None:
+        return self._waiting[0] if self._waiting else None
+
+    @property
+    def order(self) -> tuple[int, ...]:
+        return tuple(self._waiting)
+
+    def landed(self, uav_id: int) -> None:
+        if uav_id not in self.landed_order:
+            self.landed_order.append(uav_id)
+
+    def release(self, uav_id: int) -> None:
+        """``uav_id`` no longer needs the pad (left it again, or failed)."""
+        if uav_id in self._waiting:
+            self._waiting.remove(uav_id)

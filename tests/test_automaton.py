@@ -1,0 +1,64 @@
+"""The per-UAV automaton of Fig. 5a: land only when safe and cleared, abort when either drops."""
+
+from companion.landing.automaton import AutomatonConfig, LandingAutomaton
+from companion.messages import FlightMode, LandingFlag, TargetEstimate, VehicleTelemetry
+
+
+def _telemetry(t, landed=False):
+    return VehicleTelemetry(t, (0, 0, 5), (0, 0, 0), 0, 0, 0, landed=landed)
+
+
+def _estimate(t, height=5.0, valid=True):
+    return TargetEstimate(t, "truth", (1, 0, -height), (0, 0, 0), (0, 0, 0), 0, 0, valid)
+
+
+def _flag(t, safe=True, cleared=1):
+    return LandingFlag(t, safe, cleared, (cleared,) if cleared else ())
+
+
+def test_lands_only_when_safe_and_cleared():
+    a = LandingAutomaton(1, AutomatonConfig())
+    assert a.update(_telemetry(0), _flag(0, safe=False), _estimate(0)) is None
+    assert a.update(_telemetry(1), _flag(1, cleared=2), _estimate(1)) is None
+    assert a.update(_telemetry(2), None, _estimate(2)) is None
+    assert a.update(_telemetry(3), _flag(3), _estimate(3, valid=False)) is None
+    transition = a.update(_telemetry(4), _flag(4), _estimate(4))
+    assert transition is not None and transition.to_mode is FlightMode.LAND
+    assert a.mode is FlightMode.LAND
+
+
+def test_flag_dropping_mid_descent_aborts_back_to_hover_track():
+    a = LandingAutomaton(1, AutomatonConfig())
+    a.update(_telemetry(0), _flag(0), _estimate(0))
+    transition = a.update(_telemetry(1), _flag(1, safe=False), _estimate(1, height=3.0))
+    assert transition is not None
+    assert transition.to_mode is FlightMode.HOVER_TRACK and "unsafe" in transition.reason
+    again = a.update(_telemetry(2), _flag(2), _estimate(2))
+    assert again is not None and again.to_mode is FlightMode.LAND
+
+
+def test_below_commit_height_the_descent_is_finished():
+    a = LandingAutomaton(1, AutomatonConfig(commit_height_m=0.5))
+    a.update(_telemetry(0), _flag(0), _estimate(0))
+    assert a.update(_telemetry(1), _flag(1, safe=False), _estimate(1, height=0.3)) is None
+    assert a.mode is FlightMode.LAND
+
+
+def test_touchdown_then_wait_then_take_off_to_the_goal():
+    a = LandingAutomaton(1, AutomatonConfig(wait_after_landing_s=2.0, has_goal=True))
+    a.update(_telemetry(0), _flag(0), _estimate(0))
+    landed = a.update(_telemetry(5, landed=True), _flag(5), _estimate(5, 0.0))
+    assert landed is not None and landed.to_mode is FlightMode.LANDED
+    assert a.update(_telemetry(6, landed=True), _flag(6), _estimate(6, 0.0)) is None
+    takeoff = a.update(_telemetry(7, landed=True), _flag(7), _estimate(7, 0.0))
+    assert takeoff is not None and takeoff.to_mode is FlightMode.TAKEOFF
+    goal = a.reach_goal(9.0)
+    assert goal is not None and goal.to_mode is FlightMode.GOAL
+
+
+def test_without_a_goal_the_uav_stays_landed():
+    a = LandingAutomaton(1, AutomatonConfig(has_goal=False))
+    a.update(_telemetry(0), _flag(0), _estimate(0))
+    a.update(_telemetry(5, landed=True), _flag(5), _estimate(5, 0.0))
+    assert a.update(_telemetry(60, landed=True), _flag(60), _estimate(60, 0.0)) is None
+    assert a.mode is FlightMode.LANDED
