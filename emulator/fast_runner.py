@@ -17,29 +17,28 @@ import numpy as np
 
 from companion.control.attitude_mapping import AttitudeLimits
 from companion.control.error_state import Station
-from companion.control.landing_controller import ControllerConfig, SdreLandingController
-from companion.landing.automaton import AutomatonConfig, LandingAutomaton
+from companion.control.landing_controller import ControllerConfig
+from companion.estimation.truth import TruthEstimator, relative_estimate
+from companion.landing.automaton import AutomatonConfig
 from companion.messages import (
     AttitudeSetpoint,
     FlightMode,
     LandingFlag,
     ModeTransition,
     RoverState,
-    TargetEstimate,
     VehicleTelemetry,
 )
+from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
 from emulator.result import RunResult, UavResult
 from emulator.rover_motion import RoverMotion
 from emulator.scenario import Scenario, UavSpec
 from emulator.touchdown import Contact, ContactKind, detect_contact
-from emulator.truth_estimator import truth_estimate
 from emulator.wind import WindField
 from rover_link.landing_policy import LandingSafetyPolicy, SafetyThresholds
 from rover_link.landing_queue import LandingQueue
 
 SUPPORTED_ESTIMATORS = ("truth",)
-TAKEOFF_CLIMB_M = 3.0
 
 
 class EstimatorUnavailableError(ValueError):
@@ -79,25 +78,13 @@ def start_state(spec: UavSpec, rover: RoverState) -> QuadrotorState:
 
 
 class EmulatedUav:
-    """One UAV in fast mode: its airframe (emulator) and its companion (real objects)."""
+    """One UAV in fast mode: its airframe (emulator) and its companion pipeline (real)."""
 
     def __init__(self, spec: UavSpec, scenario: Scenario, rover: RoverState) -> None:
         self.spec = spec
         vehicle = scenario.vehicle
         self.airframe = PointMassQuadrotor(vehicle, start_state(spec, rover))
-        pad_height = scenario.rover.pad_height_m
-        station = Station(
-            behind_m=-spec.offset_m[0],
-            left_m=spec.offset_m[1],
-            height_m=spec.offset_m[2] - pad_height,
-        )
-        limits = AttitudeLimits(
-            max_tilt_deg=vehicle.max_tilt_deg, hover_thrust=vehicle.hover_thrust
-        )
-        self.controller = SdreLandingController(ControllerConfig(limits=limits), station)
-        self.automaton = LandingAutomaton(
-            spec.id, AutomatonConfig(has_goal=spec.goal_m is not None)
-        )
+        self.pipeline = LandingPipeline(pipeline_config(spec, scenario), TruthEstimator())
         self.setpoint = AttitudeSetpoint(
             0.0, 0.0, 0.0, rover.heading_rad, 0.0, vehicle.hover_thrust
         )
@@ -105,7 +92,6 @@ class EmulatedUav:
         self.trace = UavTrace()
         self.on_pad = False
         self.finished = False
-        self.takeoff_from_m: np.ndarray | None = None
         self.pad_offset_m: tuple[float, float] = (0.0, 0.0)
 
     @property
@@ -115,26 +101,23 @@ class EmulatedUav:
     def telemetry(self, t_s: float) -> VehicleTelemetry:
         return self.airframe.telemetry(t_s, armed=not self.on_pad, landed=self.on_pad)
 
-    def waypoint_estimate(self, telemetry: VehicleTelemetry) -> TargetEstimate:
-        """The reference for TAKEOFF / GOAL, in the estimate's form."""
-        pos = np.array(telemetry.position_m)
-        if self.automaton.mode is FlightMode.TAKEOFF:
-            assert self.takeoff_from_m is not None
-            target = self.takeoff_from_m + np.array([0.0, 0.0, TAKEOFF_CLIMB_M])
-        else:
-            assert self.spec.goal_m is not None
-            target = np.array(self.spec.goal_m, dtype=float)
-        rel = target - pos
-        vel = np.array(telemetry.velocity_mps)
-        return TargetEstimate(
-            t_s=telemetry.t_s,
-            source="waypoint",
-            rel_position_m=(float(rel[0]), float(rel[1]), float(rel[2])),
-            rel_velocity_mps=(float(-vel[0]), float(-vel[1]), float(-vel[2])),
-            rover_acceleration_mps2=(0.0, 0.0, 0.0),
-            rover_heading_rad=telemetry.yaw_rad,
-            rover_yaw_rate_radps=0.0,
-        )
+
+def pipeline_config(spec: UavSpec, scenario: Scenario) -> PipelineConfig:
+    """The companion configuration an integrator would write for this airframe and station."""
+    vehicle = scenario.vehicle
+    station = Station(
+        behind_m=-spec.offset_m[0],
+        left_m=spec.offset_m[1],
+        height_m=spec.offset_m[2] - scenario.rover.pad_height_m,
+    )
+    limits = AttitudeLimits(max_tilt_deg=vehicle.max_tilt_deg, hover_thrust=vehicle.hover_thrust)
+    return PipelineConfig(
+        uav_id=spec.id,
+        station=station,
+        controller=ControllerConfig(limits=limits),
+        automaton=AutomatonConfig(has_goal=spec.goal_m is not None),
+        goal_m=spec.goal_m,
+    )
 
 
 class FastRun:
@@ -183,41 +166,25 @@ class FastRun:
 
     def _control(self, uav: EmulatedUav, rover: RoverState, flag: LandingFlag) -> None:
         telemetry = uav.telemetry(rover.t_s)
-        mode = uav.automaton.mode
-        estimate = truth_estimate(rover, telemetry)
-        transition = uav.automaton.update(telemetry, flag, estimate)
-        if transition is not None:
-            self._on_transition(uav, transition, telemetry)
-        mode = uav.automaton.mode
-        if mode is FlightMode.TAKEOFF and telemetry.position_m[2] >= (
-            uav.takeoff_from_m[2] + TAKEOFF_CLIMB_M - 0.3  # type: ignore[index]
-        ):
-            transition = uav.automaton.reach_goal(rover.t_s)
-            if transition is not None:
-                self._on_transition(uav, transition, telemetry)
-            mode = uav.automaton.mode
-        if mode in (FlightMode.HOVER_TRACK, FlightMode.LAND):
-            cleared = flag.cleared_uav_id == uav.spec.id
-            _, uav.setpoint = uav.controller.step(mode, telemetry, estimate, cleared)
-        elif mode in (FlightMode.TAKEOFF, FlightMode.GOAL):
-            _, uav.setpoint = uav.controller.step(mode, telemetry, uav.waypoint_estimate(telemetry))
+        out = uav.pipeline.step(CycleInputs(telemetry=telemetry, flag=flag, rover=rover))
+        for transition in out.transitions:
+            self._on_transition(uav, transition)
+        if out.setpoint is not None:
+            uav.setpoint = out.setpoint
+        truth = relative_estimate(rover, telemetry)
         tr = uav.trace
         tr.t_s.append(rover.t_s)
         tr.position_m.append(telemetry.position_m)
-        tr.rel_position_m.append(estimate.rel_position_m)
-        tr.rel_velocity_mps.append(estimate.rel_velocity_mps)
-        tr.mode.append(mode.value)
+        tr.rel_position_m.append(truth.rel_position_m)
+        tr.rel_velocity_mps.append(truth.rel_velocity_mps)
+        tr.mode.append(out.mode.value)
 
-    def _on_transition(
-        self, uav: EmulatedUav, transition: ModeTransition, telemetry: VehicleTelemetry
-    ) -> None:
+    def _on_transition(self, uav: EmulatedUav, transition: ModeTransition) -> None:
         uav.trace.transitions.append(transition)
         if transition.from_mode is FlightMode.LAND and transition.to_mode is FlightMode.HOVER_TRACK:
             uav.result.aborts += 1
         if transition.to_mode is FlightMode.TAKEOFF:
             uav.on_pad = False
-            uav.takeoff_from_m = np.array(telemetry.position_m)
-            uav.controller.observer.reset()
         if transition.to_mode is FlightMode.GOAL:
             self.queue.release(uav.spec.id)
 
@@ -245,7 +212,8 @@ class FastRun:
             self.scenario.vehicle.max_touchdown_speed_mps,
             previous_z,
         )
-        if contact is not None and uav.automaton.mode not in (FlightMode.TAKEOFF, FlightMode.GOAL):
+        leaving = uav.pipeline.mode in (FlightMode.TAKEOFF, FlightMode.GOAL)
+        if contact is not None and not leaving:
             self._on_contact(uav, contact, rover)
 
     def _on_contact(self, uav: EmulatedUav, contact: Contact, rover: RoverState) -> None:
@@ -291,7 +259,7 @@ class FastRun:
                 continue
             if uav.result.touchdown_offset_m is None:
                 return False
-            if uav.spec.goal_m is not None and uav.automaton.mode is not FlightMode.GOAL:
+            if uav.spec.goal_m is not None and uav.pipeline.mode is not FlightMode.GOAL:
                 return False
         return True
 

@@ -1,0 +1,149 @@
+"""The companion's middle for one UAV: inputs of one control cycle → setpoint.
+
+This is the whole on-vehicle decision path — estimator, Fig. 5a automaton,
+SDRE controller, and what follows touchdown (take-off, flight to the goal) —
+with no I/O. The emulator's fast mode, the hil service and the log player
+all drive this same object; they differ only in where the inputs come from
+and where the setpoint goes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Protocol
+
+import numpy as np
+
+from companion.control.error_state import Station
+from companion.control.landing_controller import ControllerConfig, SdreLandingController
+from companion.landing.automaton import AutomatonConfig, LandingAutomaton
+from companion.messages import (
+    AttitudeSetpoint,
+    CameraFrame,
+    ControlCommand,
+    Detection,
+    FlightMode,
+    LandingFlag,
+    ModeTransition,
+    RoverState,
+    TargetEstimate,
+    Vec3,
+    VehicleTelemetry,
+)
+
+
+class TargetEstimator(Protocol):
+    """Anything that turns a cycle's sensing into a target estimate (or None: no target)."""
+
+    source: str
+
+    def update(
+        self, telemetry: VehicleTelemetry, frame: CameraFrame | None, rover: RoverState | None
+    ) -> TargetEstimate | None: ...
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    uav_id: int
+    station: Station = field(default_factory=Station)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    automaton: AutomatonConfig = field(default_factory=AutomatonConfig)
+    goal_m: Vec3 | None = None
+    takeoff_climb_m: float = 3.0
+
+
+@dataclass(frozen=True)
+class CycleInputs:
+    telemetry: VehicleTelemetry
+    flag: LandingFlag | None = None
+    frame: CameraFrame | None = None
+    rover: RoverState | None = None
+
+
+@dataclass(frozen=True)
+class CycleOutputs:
+    mode: FlightMode
+    estimate: TargetEstimate | None
+    detection: Detection | None
+    transitions: tuple[ModeTransition, ...]
+    command: ControlCommand | None
+    setpoint: AttitudeSetpoint | None  # None while on the pad: nothing to fly
+
+
+def waypoint_estimate(telemetry: VehicleTelemetry, target_m: np.ndarray) -> TargetEstimate:
+    """A fixed world point in the estimate's form, so one controller flies every mode."""
+    rel = target_m - np.asarray(telemetry.position_m)
+    vel = telemetry.velocity_mps
+    return TargetEstimate(
+        t_s=telemetry.t_s,
+        source="waypoint",
+        rel_position_m=(float(rel[0]), float(rel[1]), float(rel[2])),
+        rel_velocity_mps=(-vel[0], -vel[1], -vel[2]),
+        rover_acceleration_mps2=(0.0, 0.0, 0.0),
+        rover_heading_rad=telemetry.yaw_rad,
+        rover_yaw_rate_radps=0.0,
+    )
+
+
+class LandingPipeline:
+    def __init__(self, config: PipelineConfig, estimator: TargetEstimator) -> None:
+        self.config = config
+        self.estimator = estimator
+        automaton_config = config.automaton
+        if (config.goal_m is not None) != automaton_config.has_goal:
+            automaton_config = replace(automaton_config, has_goal=config.goal_m is not None)
+        self.automaton = LandingAutomaton(config.uav_id, automaton_config)
+        self.controller = SdreLandingController(config.controller, config.station)
+        self._takeoff_from_m: np.ndarray | None = None
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.automaton.mode
+
+    def _waypoint(self) -> np.ndarray:
+        if self.mode is FlightMode.TAKEOFF:
+            assert self._takeoff_from_m is not None
+            return self._takeoff_from_m + np.array([0.0, 0.0, self.config.takeoff_climb_m])
+        assert self.config.goal_m is not None
+        return np.array(self.config.goal_m, dtype=float)
+
+    def _advance(
+        self, telemetry: VehicleTelemetry, flag: LandingFlag | None, estimate: TargetEstimate | None
+    ) -> list[ModeTransition]:
+        transitions = []
+        switched = self.automaton.update(telemetry, flag, estimate)
+        if switched is not None:
+            transitions.append(switched)
+            if switched.to_mode is FlightMode.TAKEOFF:
+                self._takeoff_from_m = np.array(telemetry.position_m, dtype=float)
+                self.controller.observer.reset()
+        if self.mode is FlightMode.TAKEOFF:
+            climbed = telemetry.position_m[2] - self._takeoff_from_m[2]  # type: ignore[index]
+            if climbed >= self.config.takeoff_climb_m - 0.3:
+                reached = self.automaton.reach_goal(telemetry.t_s)
+                if reached is not None:
+                    transitions.append(reached)
+        return transitions
+
+    def step(self, inputs: CycleInputs) -> CycleOutputs:
+        telemetry = inputs.telemetry
+        estimate = self.estimator.update(telemetry, inputs.frame, inputs.rover)
+        detection = getattr(self.estimator, "last_detection", None)
+        transitions = self._advance(telemetry, inputs.flag, estimate)
+        mode = self.mode
+        command: ControlCommand | None = None
+        setpoint: AttitudeSetpoint | None = None
+        if mode in (FlightMode.TAKEOFF, FlightMode.GOAL):
+            target = waypoint_estimate(telemetry, self._waypoint())
+            command, setpoint = self.controller.step(mode, telemetry, target)
+        elif mode in (FlightMode.HOVER_TRACK, FlightMode.LAND):
+            if estimate is None:
+                # Nothing to track yet: brake and hold where we are.
+                target = waypoint_estimate(telemetry, np.asarray(telemetry.position_m))
+                command, setpoint = self.controller.step(FlightMode.GOAL, telemetry, target)
+            else:
+                cleared = (
+                    inputs.flag is not None and inputs.flag.cleared_uav_id == self.config.uav_id
+                )
+                command, setpoint = self.controller.step(mode, telemetry, estimate, cleared)
+        return CycleOutputs(mode, estimate, detection, tuple(transitions), command, setpoint)
