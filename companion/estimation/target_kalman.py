@@ -1,0 +1,210 @@
+"""The paper's Kalman filter (§V.B, eq. 35–41, SPEC §3 corrections) on the pad relative to the UAV.
+
+State X = [x, v_x, y, v_y]: the pad minus the UAV in the world frame. The
+paper's model is constant relative velocity (eq. 35 with F's last row
+[0, 0, 0, 1]); we add the relative acceleration as a known control input
+(B·u, u = rover acceleration − UAV acceleration, whichever is known),
+because the UAV itself accelerates at up to g·tan 35° ≈ 7 m/s² while
+landing: without u the filter would have to learn that from the camera and
+would lag by seconds; the paper's Fig. 4 blames exactly that ("oscillations
+of the UAV") for its oscillatory velocity.
+
+- Process noise: continuous white acceleration of spectral density q
+  (m²/s³) per axis, discretised by filterpy's ``Q_continuous_white_noise``
+  — it stands for the rover acceleration vision cannot see (paper
+  assumption 4) and for the error in u.
+- Measurement: position only, H picks x and y (eq. 37); R is given per
+  measurement (the vision estimator derives it from pixel noise through the
+  homography's Jacobian) or a fixed default.
+- Update: filterpy's standard K = P̂Hᵀ(HP̂Hᵀ + R)⁻¹; filterpy writes P in
+  the Joseph form, equal to (I − KH)P̂ for this optimal K and kept
+  symmetric positive definite under round-off.
+- Gate: a measurement whose squared Mahalanobis distance yᵀS⁻¹y exceeds
+  ``gate_chi2`` (χ² with 2 degrees of freedom; 13.8 = 99.9 %) is rejected
+  as an outlier (a red object that is not the pad, a reflection). After
+  ``max_consecutive_rejections`` rejections in a row the filter is the one
+  that is wrong (it lost the target while predicting), so it re-initialises
+  on the next measurement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
+
+_POSITION = [0, 2]
+_VELOCITY = [1, 3]
+
+
+@dataclass(frozen=True)
+class KalmanTuning:
+    """Noise levels and the gate (defaults tuned on the synthetic chase of the estimator tests).
+
+    ``accel_psd_m2ps3`` is q of the white-acceleration model, the one real
+    trade-off: the velocity noise grows as q^(3/4), the lag behind an
+    unseen rover acceleration shrinks as q^(−1/4). Measured with 30 Hz
+    fixes from 10 m and 1.5 px of noise (RMS relative-velocity error):
+    straight line 0.07 / 0.11 / 0.21 m/s and a 5 m sine at 2 m/s (2 m/s²
+    peak) 0.72 / 0.38 / 0.33 m/s for q = 0.02 / 0.1 / 0.5. 0.3 sits
+    between; a cooperative estimator, which knows the rover's
+    acceleration, should lower it.
+    """
+
+    accel_psd_m2ps3: float = 0.3
+    measurement_std_m: float = 0.1
+    initial_velocity_std_mps: float = 5.0
+    gate_chi2: float = 13.8
+    max_consecutive_rejections: int = 5
+
+    def __post_init__(self) -> None:
+        if self.accel_psd_m2ps3 <= 0.0 or self.measurement_std_m <= 0.0:
+            raise ValueError("process and measurement noise must be positive")
+        if self.initial_velocity_std_mps <= 0.0 or self.gate_chi2 <= 0.0:
+            raise ValueError("initial velocity std and gate must be positive")
+        if self.max_consecutive_rejections < 1:
+            raise ValueError("max_consecutive_rejections must be at least 1")
+
+
+def transition_matrix(dt_s: float) -> np.ndarray:
+    """F of eq. 35 with the last row corrected to [0, 0, 0, 1]."""
+    return np.array(
+        [[1.0, dt_s, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, dt_s], [0.0, 0.0, 0.0, 1.0]]
+    )
+
+
+def control_matrix(dt_s: float) -> np.ndarray:
+    """B for u = (a_x, a_y) held over the step: Δp = ½a·dt², Δv = a·dt."""
+    half = 0.5 * dt_s * dt_s
+    return np.array([[half, 0.0], [dt_s, 0.0], [0.0, half], [0.0, dt_s]])
+
+
+class TargetKalman:
+    """The relative-position filter; initialises itself on the first measurement."""
+
+    def __init__(self, tuning: KalmanTuning | None = None) -> None:
+        self.tuning = tuning or KalmanTuning()
+        self._kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
+        self._kf.H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+        self._kf.R = np.eye(2) * self.tuning.measurement_std_m**2
+        self._q_unit = Q_continuous_white_noise(
+            dim=2, dt=1.0, spectral_density=self.tuning.accel_psd_m2ps3, block_size=2
+        )
+        self._matrices_dt_s = -1.0
+        self.initialised = False
+        self.age_s = 0.0
+        self.consecutive_rejections = 0
+        self.last_mahalanobis2 = 0.0
+
+    def reset(self) -> None:
+        """Forget the target: the next measurement initialises the filter."""
+        self.initialised = False
+        self.age_s = 0.0
+        self.consecutive_rejections = 0
+
+    def initialise(
+        self,
+        measurement_xy: tuple[float, float],
+        measurement_cov: np.ndarray | None = None,
+        velocity_xy: tuple[float, float] = (0.0, 0.0),
+        age_s: float = 0.0,
+    ) -> None:
+        """Start at a measurement with a velocity prior (e.g. "the rover stands still": −v_UAV)."""
+        cov = self._kf.R if measurement_cov is None else np.asarray(measurement_cov, dtype=float)
+        self._kf.x = np.array(
+            [[measurement_xy[0]], [velocity_xy[0]], [measurement_xy[1]], [velocity_xy[1]]]
+        )
+        p = np.eye(4) * self.tuning.initial_velocity_std_mps**2
+        p[np.ix_(_POSITION, _POSITION)] = cov
+        self._kf.P = p
+        self.initialised = True
+        self.age_s = age_s
+        self.consecutive_rejections = 0
+
+    def _matrices(self, dt_s: float) -> None:
+        """F, B, Q for this step; recomputed only when dt changes.
+
+        It changes often (fixes at 30 Hz between 50 Hz cycles), so Q is
+        scaled from filterpy's unit-step matrix instead of rebuilt:
+        Q(dt) = S·Q(1)·S with S = diag(dt^1.5, dt^0.5, …) reproduces
+        dt³/3, dt²/2, dt exactly at a fraction of the cost.
+        """
+        if dt_s == self._matrices_dt_s:
+            return
+        self._kf.F = transition_matrix(dt_s)
+        self._kf.B = control_matrix(dt_s)
+        s = np.array([dt_s**1.5, dt_s**0.5, dt_s**1.5, dt_s**0.5])
+        self._kf.Q = self._q_unit * np.outer(s, s)
+        self._matrices_dt_s = dt_s
+
+    def predict(self, dt_s: float, rel_accel_xy: tuple[float, float] | None = None) -> None:
+        """Propagate by ``dt_s`` (eq. 35–36) under a known relative acceleration, if any."""
+        if not self.initialised or dt_s <= 0.0:
+            return
+        self._matrices(dt_s)
+        u = None if rel_accel_xy is None else np.array([[rel_accel_xy[0]], [rel_accel_xy[1]]])
+        self._kf.predict(u=u)
+        self.age_s += dt_s
+
+    def mahalanobis2(
+        self, measurement_xy: tuple[float, float], measurement_cov: np.ndarray | None = None
+    ) -> float:
+        """yᵀS⁻¹y of a measurement against the prediction: what the gate compares with χ²."""
+        cov = self._kf.R if measurement_cov is None else measurement_cov
+        x = self._kf.x
+        y = np.array([measurement_xy[0] - x[0, 0], measurement_xy[1] - x[2, 0]])
+        s = self._kf.P[np.ix_(_POSITION, _POSITION)] + cov
+        return float(y @ np.linalg.solve(s, y))
+
+    def update(
+        self,
+        measurement_xy: tuple[float, float],
+        measurement_cov: np.ndarray | None = None,
+        age_s: float = 0.0,
+    ) -> bool:
+        """Fuse one position fix (eq. 37–41) unless the gate rejects it; True when it was used.
+
+        ``age_s`` is how old the fix already is when it is fused at the
+        filter's current time (the estimator shifts late frames forward);
+        ``self.age_s`` becomes that, so validity counts from the capture.
+        Uninitialised, the fix initialises the filter (with zero velocity).
+        """
+        cov = None if measurement_cov is None else np.asarray(measurement_cov, dtype=float)
+        if not self.initialised:
+            self.initialise(measurement_xy, cov, age_s=age_s)
+            return True
+        d2 = self.mahalanobis2(measurement_xy, cov)
+        self.last_mahalanobis2 = d2
+        if d2 > self.tuning.gate_chi2:
+            self.consecutive_rejections += 1
+            if self.consecutive_rejections >= self.tuning.max_consecutive_rejections:
+                # The filter lost the target while predicting; restart on this fix, keeping the
+                # velocity estimate as the prior (its spread reset to the initial one).
+                v = self.velocity_xy
+                self.initialise(measurement_xy, cov, (float(v[0]), float(v[1])), age_s)
+                return True
+            return False
+        self._kf.update(np.array([measurement_xy[0], measurement_xy[1]]), R=cov)
+        self.consecutive_rejections = 0
+        self.age_s = age_s
+        return True
+
+    @property
+    def position_xy(self) -> np.ndarray:
+        return self._kf.x[_POSITION, 0].copy()
+
+    @property
+    def velocity_xy(self) -> np.ndarray:
+        return self._kf.x[_VELOCITY, 0].copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """X = [x, v_x, y, v_y] (a copy)."""
+        return self._kf.x[:, 0].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """P, 4×4, in the order of X (a copy)."""
+        return self._kf.P.copy()

@@ -1,0 +1,370 @@
+"""Vision-only target estimator (paper §V): detection → ground fix → Kalman filter → estimate.
+
+Per control cycle (50 Hz), with a camera frame when one has arrived (30 Hz):
+
+1. The detector (anything with ``detect(frame) -> Detection``, injected)
+   finds the pad's pixel.
+2. The pixel becomes a ground fix with the homography of eq. 31–34, built
+   with the attitude and height **at the frame's capture time**: the frame
+   is older than the telemetry of this cycle, and at a roll rate of 60°/s a
+   50 ms mismatch would move a fix 14 m away by ~0.7 m. A short telemetry
+   history is interpolated for that.
+3. The fix's covariance is the pixel noise mapped through the homography's
+   Jacobian (metres per pixel: grows with height and along the line of
+   sight) plus a small floor.
+4. The filter (``TargetKalman``) is predicted to the capture time, updated,
+   and predicted to this cycle's time, with the UAV's own acceleration —
+   the difference of its telemetry velocities — as the control input. A
+   frame captured before the filter's time (late delivery) is shifted
+   forward instead: UAV displacement from the history, rover displacement
+   from its estimated velocity.
+5. Paper assumption 3 says the rover's heading and yaw rate are known; in
+   vision-only mode they are derived from the estimated rover ground
+   velocity (filter relative velocity + UAV velocity) by a small
+   [heading, yaw rate] Kalman filter while the rover moves faster than
+   ``heading_min_speed_mps``, and held otherwise (starting from the UAV's
+   yaw at the first detection: the camera looks ahead, so the UAV faces
+   the rover when it first sees it).
+
+``use_rover_state`` (off by default, because the emulator passes the true
+rover state to every estimator) lets a known rover state supply the rover
+acceleration (control input and output), heading and yaw rate.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
+
+from companion.estimation.camera_geometry import Attitude, MountedCamera
+from companion.estimation.ground_homography import ground_homography, ground_jacobian, map_to_ground
+from companion.estimation.target_kalman import KalmanTuning, TargetKalman
+from companion.messages import CameraFrame, Detection, RoverState, TargetEstimate, VehicleTelemetry
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """Angle in [−π, π) (kept here so estimation does not depend on the control package)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class TargetDetector(Protocol):
+    """Finds the pad in a frame (``companion.sensing.red_target_detector`` or any other)."""
+
+    def detect(self, frame: CameraFrame) -> Detection: ...
+
+
+@dataclass(frozen=True)
+class VisionEstimatorConfig:
+    """Camera, pad and noise figures of one airframe.
+
+    ``pixel_noise_px`` is the 1-σ error of the detected centroid *including*
+    what attitude and time-sync errors look like in the image (0.5° of
+    attitude is ~3 px at fx = 320): 1 px suits the emulator's rendering and
+    a well synchronised autopilot; raise it for a loosely timed real camera.
+    """
+
+    camera: MountedCamera = field(default_factory=MountedCamera)
+    pad_height_m: float = 0.4
+    pixel_noise_px: float = 1.0
+    measurement_floor_m: float = 0.02
+    max_age_s: float = 1.5
+    history_s: float = 1.0
+    heading_min_speed_mps: float = 0.3
+    heading_accel_psd: float = 0.05
+    use_rover_state: bool = False
+    kalman: KalmanTuning = field(default_factory=KalmanTuning)
+
+
+class TelemetryHistory:
+    """The last ``history_s`` of telemetry, interpolated at a frame's capture time."""
+
+    def __init__(self, history_s: float) -> None:
+        self.history_s = history_s
+        self._samples: deque[VehicleTelemetry] = deque()
+
+    def append(self, telemetry: VehicleTelemetry) -> None:
+        samples = self._samples
+        while samples and telemetry.t_s <= samples[-1].t_s:
+            samples.pop()  # a repeated (or earlier) stamp replaces what it contradicts
+        samples.append(telemetry)
+        while samples[-1].t_s - samples[0].t_s > self.history_s and len(samples) > 2:
+            samples.popleft()
+
+    def covers(self, t_s: float) -> bool:
+        """True unless ``t_s`` is older than the oldest sample (newer is clamped to the latest)."""
+        return bool(self._samples) and t_s >= self._samples[0].t_s - 1e-9
+
+    def at(self, t_s: float) -> VehicleTelemetry:
+        """Telemetry interpolated linearly at ``t_s`` (yaw across the wrap), clamped at the ends."""
+        samples = self._samples
+        if t_s >= samples[-1].t_s:
+            return samples[-1]
+        if t_s <= samples[0].t_s:
+            return samples[0]
+        i = len(samples) - 1
+        while samples[i - 1].t_s > t_s:
+            i -= 1
+        a, b = samples[i - 1], samples[i]
+        f = (t_s - a.t_s) / (b.t_s - a.t_s)
+
+        def lerp3(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, float, float]:
+            return (
+                p[0] + f * (q[0] - p[0]),
+                p[1] + f * (q[1] - p[1]),
+                p[2] + f * (q[2] - p[2]),
+            )
+
+        return VehicleTelemetry(
+            t_s=t_s,
+            position_m=lerp3(a.position_m, b.position_m),
+            velocity_mps=lerp3(a.velocity_mps, b.velocity_mps),
+            roll_rad=a.roll_rad + f * (b.roll_rad - a.roll_rad),
+            pitch_rad=a.pitch_rad + f * (b.pitch_rad - a.pitch_rad),
+            yaw_rad=wrap_angle(a.yaw_rad + f * wrap_angle(b.yaw_rad - a.yaw_rad)),
+            armed=b.armed,
+            landed=b.landed,
+        )
+
+    def mean_acceleration(self, t0_s: float, t1_s: float) -> tuple[float, float]:
+        """Horizontal (v(t1) − v(t0)) / (t1 − t0): the UAV acceleration averaged over a step.
+
+        Held over the step in the filter's B·u, it reproduces the UAV's
+        displacement by the trapezoid rule, exactly for piecewise-linear
+        velocity.
+        """
+        if t1_s - t0_s <= 1e-9:
+            return 0.0, 0.0
+        v0, v1 = self.at(t0_s).velocity_mps, self.at(t1_s).velocity_mps
+        dt = t1_s - t0_s
+        return (v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt
+
+
+SPEED_SIGMAS = 3.0
+
+
+class RoverHeadingTracker:
+    """Heading and yaw rate of the rover from its estimated ground velocity (paper assumption 3).
+
+    A [ψ, ω] Kalman filter (filterpy) with white yaw acceleration, updated
+    once per accepted fix (between fixes the velocity carries no new
+    information, and feeding it again would make the filter overconfident).
+    Each velocity gives ψ = atan2(v_y, v_x) with σ_ψ = σ_v / |v|, so a
+    noisy or slow velocity barely moves it; the innovation is wrapped by
+    moving the measurement next to the prediction. Below the minimum speed
+    — or below ``SPEED_SIGMAS`` velocity standard deviations, where the
+    direction of a standing rover's velocity would be the direction of the
+    noise — the heading is held and the yaw rate reported as zero.
+    """
+
+    def __init__(self, min_speed_mps: float, yaw_accel_psd: float) -> None:
+        self.min_speed_mps = min_speed_mps
+        self._kf = KalmanFilter(dim_x=2, dim_z=1)
+        self._kf.H = np.array([[1.0, 0.0]])
+        self._q_unit = Q_continuous_white_noise(2, 1.0, yaw_accel_psd)
+        self._t_s = 0.0
+        self.initialised = False
+        self.moving = False
+
+    def initialise(self, heading_rad: float, t_s: float) -> None:
+        self._kf.x = np.array([[heading_rad], [0.0]])
+        self._kf.P = np.diag([math.radians(30.0) ** 2, 0.5**2])
+        self._t_s = t_s
+        self.initialised = True
+        self.moving = False
+
+    @property
+    def yaw_rate_radps(self) -> float:
+        return float(self._kf.x[1, 0]) if self.moving else 0.0
+
+    def heading_at(self, t_s: float) -> float:
+        """The heading extrapolated with the yaw rate from the last update to ``t_s``."""
+        return wrap_angle(float(self._kf.x[0, 0]) + self.yaw_rate_radps * (t_s - self._t_s))
+
+    def update(
+        self, ground_velocity_xy: tuple[float, float], velocity_std_mps: float, t_s: float
+    ) -> None:
+        speed = math.hypot(ground_velocity_xy[0], ground_velocity_xy[1])
+        if speed < max(self.min_speed_mps, SPEED_SIGMAS * velocity_std_mps):
+            if self.moving:
+                self._kf.x[0, 0] = self.heading_at(t_s)
+                self._kf.x[1, 0] = 0.0
+                self._t_s = t_s
+            self.moving = False
+            return
+        dt_s = t_s - self._t_s if self.moving else 0.0
+        self.moving = True
+        self._t_s = t_s
+        if dt_s > 0.0:
+            s = np.array([dt_s**1.5, dt_s**0.5])  # Q(dt) = S·Q(1)·S, as in TargetKalman
+            self._kf.predict(F=np.array([[1.0, dt_s], [0.0, 1.0]]), Q=self._q_unit * np.outer(s, s))
+        predicted = float(self._kf.x[0, 0])
+        measured = predicted + wrap_angle(
+            math.atan2(ground_velocity_xy[1], ground_velocity_xy[0]) - predicted
+        )
+        sigma = max(velocity_std_mps / speed, 1e-3)
+        self._kf.update(measured, R=sigma * sigma)
+        self._kf.x[0, 0] = wrap_angle(float(self._kf.x[0, 0]))
+
+
+@dataclass(frozen=True, slots=True)
+class GroundFix:
+    """One detection turned into a relative position at its capture time, with its covariance."""
+
+    t_s: float
+    xy_m: tuple[float, float]
+    cov_m2: np.ndarray
+    telemetry: VehicleTelemetry
+
+
+class VisionEstimator:
+    """The TargetEstimator of ``estimator = "vision"`` (``companion.pipeline``)."""
+
+    source = "vision"
+
+    def __init__(self, config: VisionEstimatorConfig, detector: TargetDetector) -> None:
+        self.config = config
+        self.detector = detector
+        self.kalman = TargetKalman(config.kalman)
+        self.heading = RoverHeadingTracker(config.heading_min_speed_mps, config.heading_accel_psd)
+        self.history = TelemetryHistory(config.history_s)
+        self.last_detection: Detection | None = None
+        self.last_fix: GroundFix | None = None
+        self._filter_t_s = 0.0
+        self._last_t_s: float | None = None
+
+    def reset(self) -> None:
+        """Forget the target and the history; the next detection starts over."""
+        self.kalman.reset()
+        self.heading = RoverHeadingTracker(
+            self.config.heading_min_speed_mps, self.config.heading_accel_psd
+        )
+        self.history = TelemetryHistory(self.config.history_s)
+        self.last_detection = None
+        self.last_fix = None
+        self._filter_t_s = 0.0
+        self._last_t_s = None
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The filter's P over [x, v_x, y, v_y] (a copy)."""
+        return self.kalman.covariance
+
+    def ground_fix(self, detection: Detection, capture_t_s: float) -> GroundFix | None:
+        """The detection's relative position from the pose at capture, or None if it has none."""
+        if not detection.found or detection.pixel_xy is None:
+            return None
+        if not self.history.covers(capture_t_s):
+            return None  # older than the history: the attitude then is unknown
+        pose = self.history.at(capture_t_s)
+        u, v = detection.pixel_xy
+        height = pose.position_m[2] - self.config.pad_height_m
+        attitude = Attitude(pose.roll_rad, pose.pitch_rad, pose.yaw_rad)
+        g = ground_homography(height, attitude, self.config.camera, (u, v))
+        if g is None:
+            return None
+        jac = ground_jacobian(g, u, v)
+        floor2 = self.config.measurement_floor_m**2
+        cov = self.config.pixel_noise_px**2 * (jac @ jac.T) + floor2 * np.eye(2)
+        return GroundFix(capture_t_s, map_to_ground(g, u, v), cov, pose)
+
+    def _rel_accel(self, t0_s: float, t1_s: float, rover: RoverState | None) -> tuple[float, float]:
+        """u of the filter over [t0, t1]: rover acceleration (if known) − UAV acceleration."""
+        ax, ay = self.history.mean_acceleration(t0_s, t1_s)
+        if rover is not None:
+            return rover.acceleration_mps2[0] - ax, rover.acceleration_mps2[1] - ay
+        return -ax, -ay
+
+    def _predict_to(self, t_s: float, rover: RoverState | None) -> None:
+        if t_s > self._filter_t_s:
+            self.kalman.predict(
+                t_s - self._filter_t_s, self._rel_accel(self._filter_t_s, t_s, rover)
+            )
+            self._filter_t_s = t_s
+
+    def _fuse(self, fix: GroundFix, rover: RoverState | None) -> None:
+        kalman = self.kalman
+        if not kalman.initialised:
+            uav_v = fix.telemetry.velocity_mps
+            rover_v = (0.0, 0.0) if rover is None else rover.velocity_mps[:2]
+            kalman.initialise(fix.xy_m, fix.cov_m2, (rover_v[0] - uav_v[0], rover_v[1] - uav_v[1]))
+            self._filter_t_s = fix.t_s
+            if not self.heading.initialised:
+                self.heading.initialise(fix.telemetry.yaw_rad, fix.t_s)
+            return
+        if fix.t_s >= self._filter_t_s:
+            self._predict_to(fix.t_s, rover)
+            accepted = kalman.update(fix.xy_m, fix.cov_m2)
+        else:
+            # Delivered after the filter moved on: carry the fix to the filter's time.
+            lag = self._filter_t_s - fix.t_s
+            now = self.history.at(self._filter_t_s)
+            uav_p0, uav_p1, uav_v1 = fix.telemetry.position_m, now.position_m, now.velocity_mps
+            rel_v = kalman.velocity_xy
+            shifted = (
+                fix.xy_m[0] + (rel_v[0] + uav_v1[0]) * lag - (uav_p1[0] - uav_p0[0]),
+                fix.xy_m[1] + (rel_v[1] + uav_v1[1]) * lag - (uav_p1[1] - uav_p0[1]),
+            )
+            accepted = kalman.update(shifted, fix.cov_m2, age_s=lag)
+        if accepted and rover is None:
+            self._track_heading()
+
+    def _track_heading(self) -> None:
+        """Feed the rover's ground velocity (relative + UAV's, at filter time) to the tracker."""
+        rel_v = self.kalman.velocity_xy
+        uav_v = self.history.at(self._filter_t_s).velocity_mps
+        p = self.kalman.covariance
+        velocity_std = math.sqrt(0.5 * (p[1, 1] + p[3, 3]))
+        ground_v = (float(rel_v[0]) + uav_v[0], float(rel_v[1]) + uav_v[1])
+        self.heading.update(ground_v, velocity_std, self._filter_t_s)
+
+    def update(
+        self, telemetry: VehicleTelemetry, frame: CameraFrame | None, rover: RoverState | None
+    ) -> TargetEstimate | None:
+        known_rover = rover if self.config.use_rover_state else None
+        if self._last_t_s is not None and telemetry.t_s < self._last_t_s:
+            self.reset()  # the clock went back (a replay restarted): nothing before is valid
+        self.history.append(telemetry)
+        if frame is not None:
+            self.last_detection = self.detector.detect(frame)
+            fix = self.ground_fix(self.last_detection, frame.t_s)
+            if fix is not None:
+                self.last_fix = fix
+                self._fuse(fix, known_rover)
+        else:
+            self.last_detection = None
+        self._last_t_s = telemetry.t_s
+        if not self.kalman.initialised:
+            return None
+        self._predict_to(telemetry.t_s, known_rover)
+        return self._estimate(telemetry, known_rover)
+
+    def _estimate(self, telemetry: VehicleTelemetry, rover: RoverState | None) -> TargetEstimate:
+        rel_p, rel_v = self.kalman.position_xy, self.kalman.velocity_xy
+        uav_p, uav_v = telemetry.position_m, telemetry.velocity_mps
+        if rover is not None:
+            accel = rover.acceleration_mps2
+            heading, yaw_rate = rover.heading_rad, rover.yaw_rate_radps
+        else:
+            accel = (0.0, 0.0, 0.0)
+            heading = self.heading.heading_at(telemetry.t_s)
+            yaw_rate = self.heading.yaw_rate_radps
+        return TargetEstimate(
+            t_s=telemetry.t_s,
+            source=self.source,
+            rel_position_m=(
+                float(rel_p[0]),
+                float(rel_p[1]),
+                self.config.pad_height_m - uav_p[2],
+            ),
+            rel_velocity_mps=(float(rel_v[0]), float(rel_v[1]), -uav_v[2]),
+            rover_acceleration_mps2=accel,
+            rover_heading_rad=heading,
+            rover_yaw_rate_radps=yaw_rate,
+            valid=self.kalman.age_s < self.config.max_age_s,
+        )

@@ -1,0 +1,189 @@
+"""The paper's red-target detector (§V), made to say "not found" rather than guess.
+
+Paper: BGR → HSV and YCrCb, a red mask in each, morphology, the masks
+combined, the largest contour, its centroid. Choices made here:
+
+- The masks are combined with AND: a pixel is red only if both colour spaces
+  agree (HSV hue in one of red's two bands with enough saturation and value,
+  and a high Cr). Grass, soil, grey pad and dark rover fail both; a false
+  centroid costs more than a lost frame, which the estimator bridges.
+- Because of the AND, HSV only matters inside the bounding box of the Cr
+  mask, so HSV (the costliest step) runs on that region alone. The result is
+  the same as on the whole frame; it is only faster.
+- The largest blob is the target (paper), but it is reported only if it
+  passes the rejection rules of ``DetectorConfig``: big enough, not touching
+  the image border (a clipped disc has a biased centroid), shaped like a disc
+  seen in perspective (an ellipse; heavy occlusion leaves a cap or a crescent
+  that is not), and not rivalled by a second valid blob of nearly its size
+  (then which is the pad is a guess). A rejected largest blob does not hand
+  the win to the next one: that would reward a distractor.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.messages import CameraFrame, Detection
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Thresholds (OpenCV's 8-bit scales: H 0–180, S, V, Cr 0–255) and rejection rules.
+
+    The colour bounds leave margin for exposure from 0.5× to 1.5× on the
+    emulator's red (BGR 40, 35, 195: H ≈ 178, S ≈ 210, Cr ≈ 207) while green
+    and brown ground (Cr ≤ 150, H ≥ 15) stay out. ``min_area_px`` = 30 is
+    the 0.5 m disc seen from about 25 m with the default camera.
+    ``min_ellipse_iou`` is the overlap of the blob with its least-squares
+    ellipse: whole discs from 6 px radius up score ≥ 0.95, a disc losing a
+    quarter of its diameter to an occluder ≈ 0.85, losing half ≈ 0.77.
+    """
+
+    hue_low_max: int = 10
+    hue_high_min: int = 170
+    min_saturation: int = 100
+    min_value: int = 50
+    min_cr: int = 155
+    kernel_px: int = 3
+    min_area_px: float = 30.0
+    border_margin_px: int = 2
+    min_ellipse_iou: float = 0.85
+    max_runner_up_ratio: float = 0.8
+
+
+class Verdict(enum.Enum):
+    """Why a frame did or did not yield a detection (for logs, tests and tuning)."""
+
+    FOUND = "found"
+    NO_RED = "no_red"
+    TOO_SMALL = "too_small"
+    AT_BORDER = "at_border"
+    NOT_ELLIPTICAL = "not_elliptical"
+    AMBIGUOUS = "ambiguous"
+
+
+@dataclass(frozen=True)
+class _Blob:
+    verdict: Verdict
+    area_px: float = 0.0
+    centroid_xy: tuple[float, float] = (0.0, 0.0)
+
+
+class RedTargetDetector:
+    """Finds the red disc's centroid in a BGR frame; buffers are kept across frames of one size."""
+
+    def __init__(self, config: DetectorConfig | None = None) -> None:
+        self.config = config or DetectorConfig()
+        c = self.config
+        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.kernel_px, c.kernel_px))
+        self._pad_px = c.kernel_px + 2
+        self._hsv_low = (0, c.min_saturation, c.min_value)
+        self._hsv_low_top = (c.hue_low_max, 255, 255)
+        self._hsv_high = (c.hue_high_min, c.min_saturation, c.min_value)
+        self._hsv_high_top = (180, 255, 255)
+        self._shape: tuple[int, int] = (0, 0)
+
+    def _buffers(self, shape: tuple[int, int]) -> None:
+        if shape == self._shape:
+            return
+        h, w = shape
+        self._shape = shape
+        self._ycrcb = np.empty((h, w, 3), np.uint8)
+        self._hsv = np.empty((h, w, 3), np.uint8)
+        self._cr = np.empty((h, w), np.uint8)
+        self._cr_mask = np.empty((h, w), np.uint8)
+        self._band_low = np.empty((h, w), np.uint8)
+        self._band_high = np.empty((h, w), np.uint8)
+        self._mask = np.empty((h, w), np.uint8)
+
+    def detect(self, frame: CameraFrame) -> Detection:
+        return self.detect_with_verdict(frame)[0]
+
+    def detect_with_verdict(self, frame: CameraFrame) -> tuple[Detection, Verdict]:
+        image = frame.image_bgr
+        h, w = image.shape[:2]
+        self._buffers((h, w))
+        cv2.cvtColor(image, cv2.COLOR_BGR2YCrCb, dst=self._ycrcb)
+        cv2.extractChannel(self._ycrcb, 1, dst=self._cr)
+        cv2.threshold(self._cr, self.config.min_cr - 1, 255, cv2.THRESH_BINARY, dst=self._cr_mask)
+        x, y, bw, bh = cv2.boundingRect(self._cr_mask)
+        if bw == 0:
+            return Detection(frame.t_s, False), Verdict.NO_RED
+
+        pad = self._pad_px
+        x0, y0 = max(x - pad, 0), max(y - pad, 0)
+        x1, y1 = min(x + bw + pad, w), min(y + bh + pad, h)
+        roi = (slice(y0, y1), slice(x0, x1))
+        hsv = cv2.cvtColor(image[roi], cv2.COLOR_BGR2HSV, dst=self._hsv[roi])
+        low = cv2.inRange(hsv, self._hsv_low, self._hsv_low_top, dst=self._band_low[roi])
+        high = cv2.inRange(hsv, self._hsv_high, self._hsv_high_top, dst=self._band_high[roi])
+        mask = cv2.bitwise_or(low, high, dst=self._mask[roi])
+        cv2.bitwise_and(mask, self._cr_mask[roi], dst=mask)
+        cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel, dst=mask)
+        cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._kernel, dst=mask)
+        contours, _ = cv2.findContours(
+            mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(x0, y0)
+        )
+        if not contours:
+            return Detection(frame.t_s, False), Verdict.NO_RED
+
+        areas = [cv2.contourArea(c) for c in contours]
+        order = sorted(range(len(contours)), key=areas.__getitem__, reverse=True)
+        best = self._judge(contours[order[0]], (h, w))
+        if best.verdict is not Verdict.FOUND:
+            return Detection(frame.t_s, False), best.verdict
+        ratio = self.config.max_runner_up_ratio
+        if len(order) > 1 and areas[order[1]] >= ratio * areas[order[0]] * 0.5:
+            rival = self._judge(contours[order[1]], (h, w))
+            if rival.verdict is Verdict.FOUND and rival.area_px >= ratio * best.area_px:
+                return Detection(frame.t_s, False), Verdict.AMBIGUOUS
+        return (
+            Detection(frame.t_s, True, best.centroid_xy, best.area_px),
+            Verdict.FOUND,
+        )
+
+    def _judge(self, contour: np.ndarray, shape: tuple[int, int]) -> _Blob:
+        """Apply the rejection rules to one blob; on success, its pixel area and centroid."""
+        c = self.config
+        h, w = shape
+        bx, by, bw, bh = cv2.boundingRect(contour)
+        margin = c.border_margin_px
+        if bx < margin or by < margin or bx + bw > w - margin or by + bh > h - margin:
+            return _Blob(Verdict.AT_BORDER)
+        if cv2.contourArea(contour) < 0.5 * c.min_area_px or len(contour) < 5:
+            return _Blob(Verdict.TOO_SMALL)
+
+        (ex, ey), (ew, eh), angle = cv2.fitEllipse(contour)
+        if not (math.isfinite(ew) and math.isfinite(eh)) or ew * eh <= 0.0:
+            return _Blob(Verdict.NOT_ELLIPTICAL)
+        # A fit far larger than the blob means the contour is nowhere near an ellipse.
+        if math.pi / 4.0 * ew * eh > 4.0 * (bw * bh):
+            return _Blob(Verdict.NOT_ELLIPTICAL)
+        a, b = ew / 2.0, eh / 2.0
+        ca, sa = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+        half_x = math.hypot(a * ca, b * sa)
+        half_y = math.hypot(a * sa, b * ca)
+        rx0 = min(bx, math.floor(ex - half_x)) - 1
+        ry0 = min(by, math.floor(ey - half_y)) - 1
+        rx1 = max(bx + bw, math.ceil(ex + half_x)) + 2
+        ry1 = max(by + bh, math.ceil(ey + half_y)) + 2
+
+        blob = np.zeros((ry1 - ry0, rx1 - rx0), np.uint8)
+        cv2.drawContours(blob, [contour], 0, 255, cv2.FILLED, offset=(-rx0, -ry0))
+        moments = cv2.moments(blob, binaryImage=True)
+        area = moments["m00"]
+        if area < c.min_area_px:
+            return _Blob(Verdict.TOO_SMALL, area)
+        fitted = np.zeros_like(blob)
+        cv2.ellipse(fitted, ((ex - rx0, ey - ry0), (ew, eh), angle), 255, cv2.FILLED)
+        inter = cv2.countNonZero(cv2.bitwise_and(blob, fitted))
+        union = cv2.countNonZero(cv2.bitwise_or(blob, fitted))
+        if inter < c.min_ellipse_iou * union:
+            return _Blob(Verdict.NOT_ELLIPTICAL, area)
+        centroid = (moments["m10"] / area + rx0, moments["m01"] / area + ry0)
+        return _Blob(Verdict.FOUND, area, centroid)

@@ -1,0 +1,357 @@
+"""The emulated camera: what the UAV's camera sees, cheap enough for 30 Hz in fast mode.
+
+Fast mode must stay ≥ 20× real time with a frame every 1/30 s *and* the
+detector on it, so a frame is flat colours drawn with OpenCV's polygon fill
+over a precomputed ground texture, plus precomputed sensor noise shifted by a
+random offset: no per-pixel Python, no per-frame warp. What matters to the
+detector is there: a cluttered green/brown ground with no saturated red, the
+dark rover body, the grey pad, the red disc in correct perspective (projected
+by ``emulator.camera_model``), a slowly drifting exposure, sensor noise, and
+the disturbances of the scenario (target jitter, lost frames).
+
+The ground texture is only loosely tied to the world (it slides with the
+UAV's horizontal position at a fixed pixels-per-metre) so the background is
+not static; its perspective is not modelled because nothing measures it. The
+geometry that is measured (rover, pad, disc, distractors, occluders) is exact.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.messages import CameraFrame, RoverState, Vec3
+from emulator.camera_model import PinholeCamera
+from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec
+
+BGR = tuple[int, int, int]
+Indices = np.ndarray | slice
+
+TARGET_RED_BGR: BGR = (40, 35, 195)
+PAD_GREY_BGR: BGR = (150, 150, 150)
+BODY_TOP_BGR: BGR = (52, 50, 55)
+BODY_SIDE_BGR: tuple[BGR, BGR] = (38, 36, 40), (28, 27, 30)
+SKY_BGR: BGR = (235, 205, 170)
+_GRASS_BGR = np.array([55.0, 118.0, 78.0])
+_SOIL_BGR = np.array([72.0, 96.0, 112.0])
+
+TARGET_DIAMETER_M = 0.5
+_CIRCLE_VERTICES = 48
+_NEAR_M = 0.05
+_SHIFT_BITS = 4  # OpenCV's fixed-point polygon coordinates: 1/16 pixel
+_TEXTURE_SHAPE = (512, 768)
+GROUND_TEXTURE_PX_PER_M = 20.0
+_NOISE_MARGIN_PX = 64
+_NOISE_OFFSET = 128
+
+
+@dataclass(frozen=True)
+class GroundDisc:
+    """A flat red disc lying on the ground: a distractor the detector must not take for the pad."""
+
+    centre_m: Vec3
+    radius_m: float
+    colour_bgr: BGR = TARGET_RED_BGR
+
+
+@dataclass(frozen=True)
+class WorldPolygon:
+    """A flat world polygon drawn over everything else (e.g. a mast or wire above the pad)."""
+
+    vertices_m: tuple[Vec3, ...]
+    colour_bgr: BGR = (70, 70, 70)
+
+
+@dataclass(frozen=True)
+class RoverBody:
+    """The dark box under the pad; the UAV mostly sees its top around the pad."""
+
+    length_m: float = 1.4
+    width_m: float = 1.0
+
+
+def _circle(radius_m: float, count: int = _CIRCLE_VERTICES) -> np.ndarray:
+    angles = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
+    return np.stack([radius_m * np.cos(angles), radius_m * np.sin(angles), np.zeros(count)], 1)
+
+
+def _clip_near(points_c: np.ndarray) -> np.ndarray:
+    """Sutherland–Hodgman against z = near in camera coordinates: the part of a polygon in front."""
+    kept = []
+    count = len(points_c)
+    for i in range(count):
+        a, b = points_c[i], points_c[(i + 1) % count]
+        a_in, b_in = a[2] >= _NEAR_M, b[2] >= _NEAR_M
+        if a_in:
+            kept.append(a)
+        if a_in != b_in:
+            s = (_NEAR_M - a[2]) / (b[2] - a[2])
+            kept.append(a + s * (b - a))
+    return np.array(kept) if kept else np.empty((0, 3))
+
+
+def _periodic_noise(
+    rng: np.random.Generator, shape: tuple[int, int], scale_px: float
+) -> np.ndarray:
+    """Smooth noise that tiles seamlessly (filtered in frequency), normalised to [0, 1]."""
+    spectrum = np.fft.rfft2(rng.standard_normal(shape))
+    fy = np.fft.fftfreq(shape[0])[:, None]
+    fx = np.fft.rfftfreq(shape[1])[None, :]
+    spectrum *= np.exp(-((fx**2 + fy**2) * (2.0 * math.pi * scale_px) ** 2) / 2.0)
+    field = np.fft.irfft2(spectrum, s=shape)
+    field -= field.min()
+    return field / max(float(field.max()), 1e-12)
+
+
+def _ground_texture(rng: np.random.Generator) -> np.ndarray:
+    """Grass and soil patches with mid-scale brightness clutter, tiled 2 × 2 for windowing."""
+    patches = _periodic_noise(rng, _TEXTURE_SHAPE, 40.0)
+    soil = np.clip((patches - 0.35) * 3.0, 0.0, 1.0)[..., None]
+    clutter = 0.75 + 0.5 * _periodic_noise(rng, _TEXTURE_SHAPE, 3.0)[..., None]
+    grain = 1.0 + 0.06 * rng.standard_normal((*_TEXTURE_SHAPE, 1))
+    tile = (_GRASS_BGR * (1.0 - soil) + _SOIL_BGR * soil) * clutter * grain
+    tile = np.clip(tile, 0, 255).astype(np.uint8)
+    return np.tile(tile, (2, 2, 1))
+
+
+def _sensor_noise(rng: np.random.Generator, shape: tuple[int, int], std: float) -> np.ndarray:
+    """Gaussian noise planes stored offset by 128 in uint8, larger than a frame to window into."""
+    noise = rng.normal(0.0, std, (shape[0] + _NOISE_MARGIN_PX, shape[1] + _NOISE_MARGIN_PX, 3))
+    return np.clip(np.rint(noise) + _NOISE_OFFSET, 0, 255).astype(np.uint8)
+
+
+class CameraRenderer:
+    """Renders the scenario's camera view; randomness (exposure, noise, jitter, drops) from ``rng``.
+
+    ``distractors`` and ``occluders`` add scene objects for tests and what-if
+    scenarios; ``sensor_noise_std`` is in grey levels; the exposure gain is an
+    Ornstein–Uhlenbeck process around 1 with ``gain_std`` and ``gain_tau_s``.
+    """
+
+    # Indices into the rover-frame points built in __init__: the box corners
+    # (bottom 0..3, top 4..7, each ordered (x−, y−), (x−, y+), (x+, y−),
+    # (x+, y+)), then the pad's 4 corners, then the disc's outline.
+    _TOP = np.array([4, 6, 7, 5])
+    _FRONT = np.array([2, 3, 7, 6])
+    _BACK = np.array([0, 4, 5, 1])
+    _LEFT = np.array([1, 5, 7, 3])
+    _RIGHT = np.array([0, 2, 6, 4])
+    _PAD = slice(8, 12)
+    _DISC = slice(12, 12 + _CIRCLE_VERTICES)
+
+    def __init__(
+        self,
+        camera: CameraSpec,
+        disturbance: DisturbanceSpec,
+        rover: RoverSpec,
+        rng: np.random.Generator,
+        *,
+        distractors: Sequence[GroundDisc] = (),
+        occluders: Sequence[WorldPolygon] = (),
+        body: RoverBody = RoverBody(),
+        sensor_noise_std: float = 3.0,
+        gain_std: float = 0.12,
+        gain_tau_s: float = 4.0,
+    ) -> None:
+        self.model = PinholeCamera.from_spec(camera)
+        self._disturbance = disturbance
+        self._rng = rng
+        self._shape = (camera.height_px, camera.width_px)
+        self._gain_std = gain_std
+        self._gain_tau_s = gain_tau_s
+        self._gain_state: float | None = None
+        self._last_t_s = 0.0
+        self._seq = 0
+
+        self._texture = _ground_texture(rng)
+        self._noise = _sensor_noise(rng, self._shape, sensor_noise_std)
+
+        # Rover-frame geometry, origin at the pad's top centre, x along the heading.
+        half_l, half_w, h = body.length_m / 2.0, body.width_m / 2.0, rover.pad_height_m
+        self._half_body = (half_l, half_w)
+        box = [[x, y, z] for z in (-h, 0.0) for x in (-half_l, half_l) for y in (-half_w, half_w)]
+        p = rover.pad_size_m / 2.0
+        pad = [[-p, -p, 0.0], [p, -p, 0.0], [p, p, 0.0], [-p, p, 0.0]]
+        disc = _circle(TARGET_DIAMETER_M / 2.0)
+        self._rover_points = np.concatenate([np.array(box), np.array(pad), disc])
+        self._distractors = [
+            (np.asarray(d.centre_m, dtype=float) + _circle(d.radius_m), d.colour_bgr)
+            for d in distractors
+        ]
+        self._occluders = [(np.asarray(o.vertices_m, dtype=float), o.colour_bgr) for o in occluders]
+
+    def _exposure_gain(self, t_s: float) -> float:
+        """Slow drift of the global brightness, as auto-exposure chasing clouds would give."""
+        if self._gain_state is None:
+            self._gain_state = float(self._rng.normal(0.0, self._gain_std))
+        else:
+            decay = math.exp(-max(t_s - self._last_t_s, 0.0) / self._gain_tau_s)
+            kick = self._gain_std * math.sqrt(1.0 - decay * decay)
+            self._gain_state = self._gain_state * decay + kick * float(self._rng.normal())
+        self._last_t_s = t_s
+        return min(1.5, max(0.5, 1.0 + self._gain_state))
+
+    def render(
+        self,
+        t_s: float,
+        uav_position_m: Sequence[float] | np.ndarray,
+        roll: float,
+        pitch: float,
+        yaw: float,
+        rover_state: RoverState,
+    ) -> CameraFrame | None:
+        """The frame captured at ``t_s``, or None when the scenario's frame dropout strikes."""
+        gain = self._exposure_gain(t_s)
+        seq = self._seq
+        self._seq += 1
+        if self._disturbance.frame_dropout > 0.0 and (
+            self._rng.random() < self._disturbance.frame_dropout
+        ):
+            return None
+        jitter = np.zeros(2)
+        if self._disturbance.pixel_noise_px > 0.0:
+            jitter = self._rng.normal(0.0, self._disturbance.pixel_noise_px, 2)
+
+        cam = np.asarray(uav_position_m, dtype=float)
+        R_wc = self.model.camera_to_world_rotation(roll, pitch, yaw)
+        image = self._background(cam, yaw, R_wc)
+        for points_w, colour in self._distractors:
+            self._draw(image, points_w, [(slice(None), colour)], cam, R_wc)
+        self._draw_rover(image, cam, R_wc, rover_state, jitter)
+        for points_w, colour in self._occluders:
+            self._draw(image, points_w, [(slice(None), colour)], cam, R_wc, convex=False)
+        self._expose(image, gain)
+        return CameraFrame(t_s=t_s, image_bgr=image, seq=seq)
+
+    def _background(self, cam: np.ndarray, yaw: float, R_wc: np.ndarray) -> np.ndarray:
+        """Ground texture window (slid with the UAV) under a flat sky above the horizon."""
+        th, tw = _TEXTURE_SHAPE
+        forward = cam[0] * math.cos(yaw) + cam[1] * math.sin(yaw)
+        left = -cam[0] * math.sin(yaw) + cam[1] * math.cos(yaw)
+        oy = round(-forward * GROUND_TEXTURE_PX_PER_M) % th
+        ox = round(-left * GROUND_TEXTURE_PX_PER_M) % tw
+        h, w = self._shape
+        image = self._texture[oy : oy + h, ox : ox + w].copy()
+        sky = self._sky_polygon(R_wc)
+        if sky is not None:
+            fixed = np.round(sky * (1 << _SHIFT_BITS)).astype(np.int32)
+            cv2.fillPoly(image, [fixed], SKY_BGR, cv2.LINE_AA, _SHIFT_BITS)
+        return image
+
+    def _sky_polygon(self, R_wc: np.ndarray) -> np.ndarray | None:
+        """The part of the image whose rays point upwards: the frame cut by the horizon."""
+        m = self.model
+        h, w = self._shape
+        corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+        # World z of the ray through (u, v) is linear in (u, v): a·u + b·v + c.
+        a = R_wc[2, 0] / m.focal_px
+        b = R_wc[2, 1] / m.focal_px
+        c = R_wc[2, 2] - a * m.cx_px - b * m.cy_px
+        up = corners @ np.array([a, b]) + c
+        if np.all(up <= 0.0):
+            return None
+        if np.all(up > 0.0):
+            return corners
+        kept = []
+        for i in range(4):
+            j = (i + 1) % 4
+            if up[i] > 0.0:
+                kept.append(corners[i])
+            if (up[i] > 0.0) != (up[j] > 0.0):
+                s = up[i] / (up[i] - up[j])
+                kept.append(corners[i] + s * (corners[j] - corners[i]))
+        return np.array(kept)
+
+    def _draw_rover(
+        self,
+        image: np.ndarray,
+        cam: np.ndarray,
+        R_wc: np.ndarray,
+        rover: RoverState,
+        jitter: np.ndarray,
+    ) -> None:
+        """Body faces turned to the camera, then pad, then the red disc (jittered in the image)."""
+        ch, sh = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
+        rot = np.array([[ch, -sh, 0.0], [sh, ch, 0.0], [0.0, 0.0, 1.0]])
+        origin = np.asarray(rover.position_m, dtype=float)
+        cam_r = (rot.T @ (cam - origin)).tolist()  # the camera in the rover's frame, for culling
+        half_l, half_w = self._half_body
+        polygons: list[tuple[Indices, BGR]] = []
+        if cam_r[0] > half_l:
+            polygons.append((self._FRONT, BODY_SIDE_BGR[0]))
+        elif cam_r[0] < -half_l:
+            polygons.append((self._BACK, BODY_SIDE_BGR[0]))
+        if cam_r[1] > half_w:
+            polygons.append((self._LEFT, BODY_SIDE_BGR[1]))
+        elif cam_r[1] < -half_w:
+            polygons.append((self._RIGHT, BODY_SIDE_BGR[1]))
+        if cam_r[2] > 0.0:  # above the pad's surface, so the top is in sight
+            polygons.append((self._TOP, BODY_TOP_BGR))
+            polygons.append((self._PAD, PAD_GREY_BGR))
+            polygons.append((self._DISC, TARGET_RED_BGR))
+        points_w = self._rover_points @ rot.T + origin
+        self._draw(image, points_w, polygons, cam, R_wc, jitter=jitter)
+
+    def _draw(
+        self,
+        image: np.ndarray,
+        points_w: np.ndarray,
+        polygons: Sequence[tuple[Indices, BGR]],
+        cam: np.ndarray,
+        R_wc: np.ndarray,
+        *,
+        convex: bool = True,
+        jitter: np.ndarray | None = None,
+    ) -> None:
+        """Fill planar world polygons (vertex indices into ``points_w``) in order, anti-aliased.
+
+        All vertices are projected at once; only when some lie behind the
+        near plane is each polygon clipped on its own. ``jitter`` moves the
+        red disc (the last polygon, if it is the disc) in the image.
+        """
+        points_c = (points_w - cam) @ R_wc
+        if points_c[:, 2].min() >= _NEAR_M:
+            pixels = self._pixels(points_c)
+            for indices, colour in polygons:
+                shift = jitter if jitter is not None and indices is self._DISC else None
+                self._fill(image, pixels[indices], colour, convex, shift)
+            return
+        for indices, colour in polygons:
+            clipped = _clip_near(points_c[indices])
+            if len(clipped) >= 3:
+                shift = jitter if jitter is not None and indices is self._DISC else None
+                self._fill(image, self._pixels(clipped), colour, convex, shift)
+
+    def _pixels(self, points_c: np.ndarray) -> np.ndarray:
+        m = self.model
+        pixels = points_c[:, :2] * (m.focal_px / points_c[:, 2:3])
+        pixels += (m.cx_px, m.cy_px)
+        return pixels
+
+    @staticmethod
+    def _fill(
+        image: np.ndarray,
+        pixels: np.ndarray,
+        colour: BGR,
+        convex: bool,
+        shift_px: np.ndarray | None,
+    ) -> None:
+        if shift_px is not None:
+            pixels = pixels + shift_px
+        fixed = np.round(pixels * (1 << _SHIFT_BITS)).astype(np.int32)
+        if convex:
+            cv2.fillConvexPoly(image, fixed, colour, cv2.LINE_AA, _SHIFT_BITS)
+        else:
+            cv2.fillPoly(image, [fixed], colour, cv2.LINE_AA, _SHIFT_BITS)
+
+    def _expose(self, image: np.ndarray, gain: float) -> None:
+        """Exposure gain and additive sensor noise in one pass over the frame."""
+        h, w = self._shape
+        oy = int(self._rng.integers(0, _NOISE_MARGIN_PX))
+        ox = int(self._rng.integers(0, _NOISE_MARGIN_PX))
+        noise = self._noise[oy : oy + h, ox : ox + w]
+        cv2.addWeighted(image, gain, noise, 1.0, -float(_NOISE_OFFSET), dst=image)
