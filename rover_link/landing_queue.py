@@ -2,7 +2,11 @@
 
 One UAV is cleared at a time. The queue advances when the cleared UAV has
 landed and left the pad again (or is out of the game: failed, aborted for
-good); only then is the pad free for the next.
+good); only then is the pad free for the next. A cleared UAV that gives up
+its turn (a landing timeout, an abort) goes to the back, since "the landing
+does not always happen within a given time instant" (§VI.B) and the others
+should not wait on it; a UAV found on the pad goes to the front, since
+whoever sits on the pad holds it.
 """
 
 from __future__ import annotations
@@ -29,3 +33,15 @@ class LandingQueue:
         """``uav_id`` no longer needs the pad (left it again, or failed)."""
         if uav_id in self._waiting:
             self._waiting.remove(uav_id)
+
+    def send_to_back(self, uav_id: int) -> None:
+        """``uav_id`` gave up its turn but still wants to land: everyone else goes first."""
+        if uav_id in self._waiting:
+            self._waiting.remove(uav_id)
+            self._waiting.append(uav_id)
+
+    def move_to_front(self, uav_id: int) -> None:
+        """``uav_id`` holds the pad now (it is on it), queued or not."""
+        if uav_id in self._waiting:
+            self._waiting.remove(uav_id)
+        self._waiting.insert(0, uav_id)

@@ -1,0 +1,167 @@
+"""The rover's landing schedule as a pure state machine (paper §VI): inputs in, flag out.
+
+Inputs are the rover's own motion (RoverState), the UAVs' status reports
+(UavStatus) and the time, always on the caller's clock; the output each
+cycle is the LandingFlag to broadcast. No I/O and no clock of its own, so the
+daemon, the emulator (in process) and the tests drive the very same object.
+
+Rules, each for a reason:
+
+* safe comes from LandingSafetyPolicy, and only while the rover's state is
+  fresh (received within ``rover_max_age_s``): a rover that cannot tell how
+  it moves cannot promise it moves straight. After such a gap the policy
+  starts over, so the motion must settle again before the flag comes back.
+* one UAV is cleared at a time, the head of the LandingQueue.
+* the cleared UAV that reports LANDED holds the pad until it reports
+  TAKING_OFF or DONE; then the next is cleared. A UAV that reports LANDED
+  without being cleared is on the pad all the same, so it is moved to the
+  front: nobody is cleared onto an occupied pad.
+* the cleared UAV goes to the back of the queue if it reports ABORTED, or if
+  it has not landed after ``landing_timeout_s`` of *safe* flag: while the flag
+  is unsafe it must hold, and that is not its fault.
+* status reports repeat every cycle, so every rule acts on a change of state
+  and repeating a report changes nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from rover_link.landing_policy import LandingSafetyPolicy, SafetyThresholds
+from rover_link.landing_queue import LandingQueue
+from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
+
+
+@dataclass(frozen=True, slots=True)
+class QueueEvent:
+    """Something the schedule did, for the log: ``what`` in a few words."""
+
+    t_s: float
+    uav_id: int
+    what: str
+
+
+class RoverCoordinator:
+    def __init__(
+        self,
+        thresholds: SafetyThresholds,
+        uav_ids: Iterable[int],
+        landing_timeout_s: float,
+        rover_max_age_s: float = 0.5,
+    ) -> None:
+        ids = list(uav_ids)
+        if len(set(ids)) != len(ids) or not ids:
+            raise ValueError(f"uav_ids must be distinct and not empty: {ids}")
+        if landing_timeout_s <= 0 or rover_max_age_s <= 0:
+            raise ValueError("landing_timeout_s and rover_max_age_s must be > 0")
+        self.thresholds = thresholds
+        self.landing_timeout_s = landing_timeout_s
+        self.rover_max_age_s = rover_max_age_s
+        self.queue = LandingQueue(ids)
+        self._known = frozenset(ids)
+        self._policy = LandingSafetyPolicy(thresholds)
+        self._rover: tuple[RoverState, float] | None = None
+        self._policy_safe = False
+        self._phase: dict[int, UavPhase] = {}
+        self._on_pad: set[int] = set()
+        self._cleared: int | None = None
+        self._cleared_safe_s = 0.0
+        self._last_tick_s: float | None = None
+        self._last_safe = False
+        self._seq = 0
+        self._events: list[QueueEvent] = []
+
+    # -- inputs -------------------------------------------------------------------------------
+
+    def on_rover_state(self, state: RoverState, now_s: float) -> None:
+        """The rover's motion, received at ``now_s`` (the caller's clock)."""
+        if not self._rover_fresh(now_s):
+            self._policy = LandingSafetyPolicy(self.thresholds)
+        self._rover = (state, now_s)
+        self._policy_safe = self._policy.update(state)
+
+    def on_status(self, status: UavStatus, now_s: float) -> None:
+        """A UAV's report, already in order and deduplicated by the codec."""
+        uav = status.uav_id
+        if uav not in self._known:
+            self._event(now_s, uav, "status from a UAV not in [queue] uav_ids, ignored")
+            return
+        previous = self._phase.get(uav)
+        self._phase[uav] = phase = status.phase
+        if phase is UavPhase.LANDED and uav not in self._on_pad:
+            self._on_pad.add(uav)
+            self.queue.landed(uav)
+            if self.queue.cleared == uav:
+                self._event(now_s, uav, "landed")
+            else:
+                self.queue.move_to_front(uav)
+                self._event(now_s, uav, "landed without clearance: holds the pad")
+        elif phase in (UavPhase.TAKING_OFF, UavPhase.DONE) and uav in self._on_pad:
+            self._on_pad.discard(uav)
+            self.queue.release(uav)
+            self._event(now_s, uav, "left the pad")
+        elif phase is UavPhase.DONE and uav in self.queue.order:
+            self.queue.release(uav)
+            self._event(now_s, uav, "done without landing: leaves the queue")
+        elif (
+            phase is UavPhase.ABORTED
+            and previous is not UavPhase.ABORTED
+            and self.queue.cleared == uav
+            and uav not in self._on_pad
+        ):
+            self.queue.send_to_back(uav)
+            self._event(now_s, uav, "aborted: back of the queue")
+        self._follow_clearance(now_s)
+
+    # -- output -------------------------------------------------------------------------------
+
+    def tick(self, now_s: float) -> LandingFlag:
+        """The flag to broadcast now; call once per broadcast cycle."""
+        cleared = self.queue.cleared
+        if self._last_tick_s is not None and self._last_safe and cleared not in self._on_pad:
+            self._cleared_safe_s += max(0.0, now_s - self._last_tick_s)
+        self._last_tick_s = now_s
+        if (
+            cleared is not None
+            and cleared not in self._on_pad
+            and self._cleared_safe_s >= self.landing_timeout_s
+        ):
+            self.queue.send_to_back(cleared)
+            self._event(now_s, cleared, "landing timeout: back of the queue")
+            self._cleared = None  # re-clear even when it is the only one: the clock restarts
+        self._follow_clearance(now_s)
+        safe = self._policy_safe and self._rover_fresh(now_s)
+        self._last_safe = safe
+        self._seq += 1
+        return LandingFlag(
+            t_s=now_s,
+            safe=safe,
+            cleared_uav_id=self.queue.cleared,
+            queue=self.queue.order,
+            seq=self._seq,
+        )
+
+    def rover_state(self, now_s: float) -> RoverState | None:
+        """The rover's latest state, or ``None`` when it is stale."""
+        return self._rover[0] if self._rover is not None and self._rover_fresh(now_s) else None
+
+    def drain_events(self) -> list[QueueEvent]:
+        events, self._events = self._events, []
+        return events
+
+    # -- internals ----------------------------------------------------------------------------
+
+    def _rover_fresh(self, now_s: float) -> bool:
+        return self._rover is not None and now_s - self._rover[1] <= self.rover_max_age_s
+
+    def _follow_clearance(self, now_s: float) -> None:
+        cleared = self.queue.cleared
+        if cleared != self._cleared:
+            self._cleared = cleared
+            self._cleared_safe_s = 0.0
+            if cleared is not None:
+                self._event(now_s, cleared, "cleared to land")
+
+    def _event(self, t_s: float, uav_id: int, what: str) -> None:
+        self._events.append(QueueEvent(t_s, uav_id, what))
