@@ -1,0 +1,257 @@
+"""The vehicle link to PX4 through MAVSDK 4 (native binding, no mavsdk_server).
+
+Facts this is built on (../shared/notes/MAVSDK4.md): every plugin call is a
+blocking C call run in an executor, so each has a timeout here; subscriptions
+are async generators that ``destroy()`` does not end, so their tasks are
+cancelled first; destroying while a command waits for its ACK hangs the
+executor, so ``close()`` lets pending commands finish (≤ ~2 s) first; MAVSDK
+keeps re-sending the last setpoint at 20 Hz, which is why the service has
+its own watchdog. Telemetry is stamped on the companion's monotonic clock at
+receipt; frames are converted NED/FRD → ENU/FLU in ``ned_frames``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import AsyncIterator, Callable
+from typing import Any
+
+from companion.messages import AttitudeSetpoint, VehicleTelemetry
+from companion.offboard.ned_frames import enu_from_ned, flu_attitude_from_frd, frd_attitude_from_flu
+from companion.offboard.vehicle_link import VehicleLink, VehicleLinkError
+
+log = logging.getLogger(__name__)
+
+COMMAND_TIMEOUT_S = 5.0
+
+
+def _errors() -> tuple[type[BaseException], ...]:
+    from mavsdk.asyncio import MavsdkError
+
+    return (MavsdkError,)
+
+
+class MavsdkVehicleLink(VehicleLink):
+    def __init__(
+        self,
+        connection_url: str,
+        *,
+        expected_system_id: int | None = None,
+        home_height_m: float = 0.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.connection_url = connection_url
+        self.expected_system_id = expected_system_id
+        self.home_height_m = home_height_m
+        self.clock = clock
+        self._mavsdk: Any = None
+        self._system: Any = None
+        self._tasks: list[asyncio.Task[None]] = []
+        self._position: tuple[float, float, float] | None = None
+        self._velocity: tuple[float, float, float] | None = None
+        self._attitude: tuple[float, float, float] | None = None
+        self._position_t_s: float | None = None
+        self.armed = False
+        self.landed = True
+        self.health_ok = False
+        self.flight_mode = ""
+        self._telemetry: VehicleTelemetry | None = None
+        self._pending: set[asyncio.Future[Any]] = set()
+
+    # -- connection ---------------------------------------------------------------------------
+
+    async def connect(self, timeout_s: float) -> None:
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        self._mavsdk = Mavsdk(config)
+        try:
+            await asyncio.wait_for(self._mavsdk.add_any_connection(self.connection_url), 5.0)
+        except (TimeoutError, *_errors()) as exc:
+            raise VehicleLinkError(f"cannot open {self.connection_url!r}: {exc}") from exc
+        system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+        if system is None:
+            raise VehicleLinkError(
+                f"no autopilot heartbeat on {self.connection_url!r} within {timeout_s:g} s"
+            )
+        sysid = await system.get_system_id()
+        if self.expected_system_id is not None and sysid != self.expected_system_id:
+            raise VehicleLinkError(
+                f"autopilot on {self.connection_url!r} has system id {sysid}, "
+                f"expected {self.expected_system_id}"
+            )
+        self._system = system
+        self._start_subscriptions()
+        log.info("connected to autopilot system %d on %s", sysid, self.connection_url)
+
+    def _start_subscriptions(self) -> None:
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        telemetry = TelemetryAsync(self._system)
+        self._telemetry_plugin = telemetry
+        feeds: list[tuple[str, Callable[[], AsyncIterator[Any]], Callable[[Any], None]]] = [
+            ("position", telemetry.subscribe_position_velocity_ned, self._on_position),
+            ("attitude", telemetry.subscribe_attitude_euler, self._on_attitude),
+            ("armed", telemetry.subscribe_armed, self._on_armed),
+            ("landed", telemetry.subscribe_landed_state, self._on_landed),
+            ("health", telemetry.subscribe_health, self._on_health),
+            ("mode", telemetry.subscribe_flight_mode, self._on_mode),
+        ]
+        for name, subscribe, handler in feeds:
+            self._tasks.append(asyncio.create_task(self._pump(name, subscribe, handler)))
+
+    async def _pump(
+        self, name: str, subscribe: Callable[[], AsyncIterator[Any]], handler: Callable[[Any], None]
+    ) -> None:
+        try:
+            async for item in subscribe():
+                handler(item)
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            log.exception("telemetry subscription %s ended", name)
+
+    def _on_position(self, item: Any) -> None:
+        p, v = item.position, item.velocity
+        x, y, z = enu_from_ned(p.north_m, p.east_m, p.down_m)
+        self._position = (x, y, z + self.home_height_m)
+        self._velocity = enu_from_ned(v.north_m_s, v.east_m_s, v.down_m_s)
+        self._position_t_s = self.clock()
+        self._compose()
+
+    def _on_attitude(self, item: Any) -> None:
+        self._attitude = flu_attitude_from_frd(
+            math.radians(item.roll_deg), math.radians(item.pitch_deg), math.radians(item.yaw_deg)
+        )
+        self._compose()
+
+    def _on_armed(self, armed: bool) -> None:
+        self.armed = bool(armed)
+
+    def _on_landed(self, state: Any) -> None:
+        self.landed = getattr(state, "name", str(state)) == "ON_GROUND"
+
+    def _on_health(self, health: Any) -> None:
+        self.health_ok = bool(health.is_local_position_ok and health.is_armable)
+
+    def _on_mode(self, mode: Any) -> None:
+        self.flight_mode = getattr(mode, "name", str(mode))
+
+    def _compose(self) -> None:
+        if self._position is None or self._attitude is None or self._velocity is None:
+            return
+        roll, pitch, yaw = self._attitude
+        assert self._position_t_s is not None
+        self._telemetry = VehicleTelemetry(
+            t_s=self._position_t_s,
+            position_m=self._position,
+            velocity_mps=self._velocity,
+            roll_rad=roll,
+            pitch_rad=pitch,
+            yaw_rad=yaw,
+            armed=self.armed,
+            landed=self.landed,
+        )
+
+    def latest_telemetry(self) -> VehicleTelemetry | None:
+        return self._telemetry
+
+    async def wait_ready(self, timeout_s: float) -> None:
+        deadline = self.clock() + timeout_s
+        while self.clock() < deadline:
+            if self._telemetry is not None and self.health_ok:
+                return
+            await asyncio.sleep(0.05)
+        missing = "telemetry" if self._telemetry is None else "health (local position, armable)"
+        raise VehicleLinkError(f"autopilot not ready after {timeout_s:g} s: no {missing}")
+
+    # -- commands -----------------------------------------------------------------------------
+
+    async def _command(self, what: str, call: Callable[[], Any]) -> Any:
+        """Run one MAVSDK command with a timeout, keeping it tracked until its ACK (or timeout)."""
+        future = asyncio.ensure_future(call())
+        self._pending.add(future)
+        future.add_done_callback(self._pending.discard)
+        try:
+            return await asyncio.wait_for(asyncio.shield(future), COMMAND_TIMEOUT_S)
+        except TimeoutError as exc:
+            raise VehicleLinkError(f"{what}: no answer from the autopilot") from exc
+        except _errors() as exc:
+            raise VehicleLinkError(f"{what} refused: {exc}") from exc
+
+    def _action(self) -> Any:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+
+        if not hasattr(self, "_action_plugin"):
+            self._action_plugin = ActionAsync(self._system)
+        return self._action_plugin
+
+    def _offboard(self) -> Any:
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+
+        if not hasattr(self, "_offboard_plugin"):
+            self._offboard_plugin = OffboardAsync(self._system)
+        return self._offboard_plugin
+
+    async def arm(self) -> None:
+        await self._command("arm", self._action().arm)
+
+    async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
+        action = self._action()
+        await self._command(
+            "set take-off altitude", lambda: action.set_takeoff_altitude(altitude_m)
+        )
+        await self._command("take-off", action.takeoff)
+        deadline = self.clock() + timeout_s
+        while self.clock() < deadline:
+            t = self._telemetry
+            if t is not None and t.position_m[2] - self.home_height_m >= 0.9 * altitude_m:
+                return
+            await asyncio.sleep(0.05)
+        raise VehicleLinkError(f"take-off did not reach {altitude_m:g} m within {timeout_s:g} s")
+
+    @staticmethod
+    def _attitude_message(setpoint: AttitudeSetpoint) -> Any:
+        from mavsdk.asyncio.plugins.offboard import Attitude
+
+        roll, pitch, yaw = frd_attitude_from_flu(
+            setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rad
+        )
+        thrust = max(0.0, min(1.0, setpoint.thrust))
+        return Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust)
+
+    async def start_offboard(self, initial: AttitudeSetpoint) -> None:
+        offboard = self._offboard()
+        await self.send_setpoint(initial)
+        await self._command("start offboard", offboard.start)
+
+    async def send_setpoint(self, setpoint: AttitudeSetpoint) -> None:
+        message = self._attitude_message(setpoint)
+        offboard = self._offboard()
+        await self._command("send attitude setpoint", lambda: offboard.set_attitude(message))
+
+    async def hold(self) -> None:
+        await self._command("stop offboard (hold)", self._offboard().stop)
+
+    async def land(self) -> None:
+        await self._command("land", self._action().land)
+
+    async def disarm(self) -> None:
+        await self._command("disarm", self._action().disarm)
+
+    async def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        self._tasks.clear()
+        if self._pending:  # a command still waiting for its ACK must end before destroy()
+            await asyncio.wait(list(self._pending), timeout=COMMAND_TIMEOUT_S)
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None

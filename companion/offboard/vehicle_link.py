@@ -1,0 +1,56 @@
+"""The vehicle link interface: what the companion service needs from an autopilot.
+
+One small interface, backends chosen by config (STYLE: python-can's BusABC):
+MAVSDK to a PX4 (real, or the emulator's MAVLink vehicle in hil). Every call
+that waits on the vehicle takes a timeout and raises ``VehicleLinkError``
+with a sentence a person can act on.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+from companion.messages import AttitudeSetpoint, VehicleTelemetry
+
+
+class VehicleLinkError(RuntimeError):
+    """The vehicle refused, did not answer, or is not in a state to fly."""
+
+
+class VehicleLink(ABC):
+    @abstractmethod
+    async def connect(self, timeout_s: float) -> None: ...
+
+    @abstractmethod
+    async def wait_ready(self, timeout_s: float) -> None:
+        """Until telemetry flows and the autopilot reports itself healthy to arm."""
+
+    @abstractmethod
+    def latest_telemetry(self) -> VehicleTelemetry | None:
+        """The newest telemetry (its ``t_s`` on the companion's clock), or None."""
+
+    @abstractmethod
+    async def arm(self) -> None: ...
+
+    @abstractmethod
+    async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
+        """Autopilot take-off to ``altitude_m`` above home; returns once there."""
+
+    @abstractmethod
+    async def start_offboard(self, initial: AttitudeSetpoint) -> None: ...
+
+    @abstractmethod
+    async def send_setpoint(self, setpoint: AttitudeSetpoint) -> None: ...
+
+    @abstractmethod
+    async def hold(self) -> None:
+        """Leave offboard into the autopilot's own position hold."""
+
+    @abstractmethod
+    async def land(self) -> None: ...
+
+    @abstractmethod
+    async def disarm(self) -> None: ...
+
+    @abstractmethod
+    async def close(self) -> None: ...

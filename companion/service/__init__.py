@@ -1,0 +1,1 @@
+"""The on-vehicle service: the asyncio shell wiring camera, MAVSDK and rover link together."""
