@@ -75,8 +75,14 @@ def bench_sdre(states: np.ndarray, repeats: int = 7) -> dict[str, float]:
     }
 
 
-def bench_emulator(scenario_path: str | None = None) -> dict[str, float]:
-    """Simulated seconds per wall second of a whole fast-mode landing (truth estimator)."""
+def bench_emulator(scenario_path: str | None = None) -> dict[str, float | str]:
+    """Simulated seconds per wall second of whole fast-mode landings.
+
+    ``emulator_realtime_factor`` is the scenario's own estimator — by default
+    vision, so camera rendering and detection are in it (issue 3 asks ≥ 20×);
+    ``emulator_realtime_factor_truth`` is the same landing without a camera,
+    for comparison.
+    """
     from emulator.fast_runner import run_fast
     from emulator.scenario_loader import load_scenario, parse_scenario
 
@@ -86,26 +92,34 @@ def bench_emulator(scenario_path: str | None = None) -> dict[str, float]:
         scenario = parse_scenario(
             {
                 "name": "bench-straight-2mps",
-                "estimator": "truth",
+                "estimator": "vision",
                 "max_time_s": 60,
                 "rover": {"speed_mps": 2.0, "path": {"kind": "straight"}},
                 "uav": [{"id": 1, "offset_m": [-8, 0, 10]}],
             },
             "<bench>",
         )
-    ratios = []
-    for _ in range(3):
-        start = time.perf_counter()
-        result, _ = run_fast(scenario, "truth")
-        ratios.append(result.sim_time_s / (time.perf_counter() - start))
-    return {"emulator_realtime_factor": statistics.median(ratios)}
+    ratios: dict[str, list[float]] = {scenario.estimator: [], "truth": []}
+    for _ in range(3):  # interleaved, as everywhere in the bench
+        for estimator, samples in ratios.items():
+            start = time.perf_counter()
+            result, _ = run_fast(scenario, estimator)
+            samples.append(result.sim_time_s / (time.perf_counter() - start))
+    return {
+        "emulator_realtime_factor": statistics.median(ratios[scenario.estimator]),
+        "emulator_realtime_factor_truth": statistics.median(ratios["truth"]),
+        "emulator_estimator": scenario.estimator,
+    }
 
 
 def run_bench(scenario_path: str | None = None) -> dict[str, Any]:
+    from companion.vision_bench import bench_cycle, bench_detection
+
     figures: dict[str, Any] = {}
     figures.update(bench_sdre(random_error_states(200)))
+    figures.update(bench_detection())
+    figures.update(bench_cycle())
     figures.update(bench_emulator(scenario_path))
-    figures["emulator_estimator"] = "truth"
     return figures
 
 
@@ -117,8 +131,17 @@ def format_report(figures: dict[str, Any]) -> str:
             f"  scipy CARE      {figures['sdre_care_us']:9.1f} µs",
             f"  speed-up        {figures['sdre_speedup']:9.1f} ×   (SPEC §6: ≥ 30 ×)",
             f"  max rel. gain difference {figures['gains_max_rel_diff']:.2e}",
+            "Target detection on the same 640×480 frame:",
+            f"  red target      {figures['detect_ms']:9.3f} ms",
+            f"  OpenCV ArUco    {figures['aruco_ms']:9.3f} ms",
+            f"  ArUco / red     {figures['detect_vs_aruco']:9.2f} ×   (SPEC §6: ≥ 1 ×)",
+            "Companion cycle with a frame (detect + estimate + control):",
+            f"  cycle           {figures['cycle_ms']:9.3f} ms   "
+            f"(frame period {figures['frame_period_ms']:.1f} ms)",
             "Emulator fast mode:",
             f"  real-time factor {figures['emulator_realtime_factor']:8.1f} ×   "
-            f"(estimator {figures['emulator_estimator']})",
+            f"(estimator {figures['emulator_estimator']}, SPEC: ≥ 20 ×)",
+            f"  real-time factor {figures['emulator_realtime_factor_truth']:8.1f} ×   "
+            "(estimator truth)",
         ]
     )

@@ -77,7 +77,9 @@ class TargetEstimate:
 
     ``source`` says which estimator made it ("truth", "vision",
     "cooperative"); ``valid`` is False while the target is lost and the
-    estimate is a prediction too old to fly on.
+    estimate is a prediction too old to fly on. ``fix_age_s`` is how long
+    ago the last measurement of the pad was taken (0 for a state that is
+    measured every cycle): the automaton stops a descent on a prediction.
     """
 
     t_s: float
@@ -88,6 +90,7 @@ class TargetEstimate:
     rover_heading_rad: float
     rover_yaw_rate_radps: float
     valid: bool = True
+    fix_age_s: float = 0.0
 
 
 class FlightMode(enum.Enum):

@@ -16,6 +16,7 @@ import numpy as np
 
 from companion.control.error_state import Station
 from companion.control.landing_controller import ControllerConfig, SdreLandingController
+from companion.estimation.vision_estimator import VisionEstimatorConfig
 from companion.landing.automaton import AutomatonConfig, LandingAutomaton
 from companion.messages import (
     AttitudeSetpoint,
@@ -50,6 +51,7 @@ class PipelineConfig:
     automaton: AutomatonConfig = field(default_factory=AutomatonConfig)
     goal_m: Vec3 | None = None
     takeoff_climb_m: float = 3.0
+    vision: VisionEstimatorConfig = field(default_factory=VisionEstimatorConfig)
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,7 @@ class LandingPipeline:
         self.automaton = LandingAutomaton(config.uav_id, automaton_config)
         self.controller = SdreLandingController(config.controller, config.station)
         self._takeoff_from_m: np.ndarray | None = None
+        self._abort_hold_m: np.ndarray | None = None
 
     @property
     def mode(self) -> FlightMode:
@@ -117,6 +120,12 @@ class LandingPipeline:
             if switched.to_mode is FlightMode.TAKEOFF:
                 self._takeoff_from_m = np.array(telemetry.position_m, dtype=float)
                 self.controller.observer.reset()
+            if switched.to_mode is FlightMode.ABORTED:
+                # Hold where the landing was given up, at the station's height at least:
+                # clear of the rover, in the open, for the operator to take over.
+                x, y, z = telemetry.position_m
+                safe_z = self.config.vision.pad_height_m + self.config.station.height_m
+                self._abort_hold_m = np.array([x, y, max(z, safe_z)])
         if self.mode is FlightMode.TAKEOFF:
             climbed = telemetry.position_m[2] - self._takeoff_from_m[2]  # type: ignore[index]
             if climbed >= self.config.takeoff_climb_m - 0.3:
@@ -136,14 +145,22 @@ class LandingPipeline:
         if mode in (FlightMode.TAKEOFF, FlightMode.GOAL):
             target = waypoint_estimate(telemetry, self._waypoint())
             command, setpoint = self.controller.step(mode, telemetry, target)
+        elif mode is FlightMode.ABORTED:
+            assert self._abort_hold_m is not None
+            target = waypoint_estimate(telemetry, self._abort_hold_m)
+            command, setpoint = self.controller.step(FlightMode.GOAL, telemetry, target)
         elif mode in (FlightMode.HOVER_TRACK, FlightMode.LAND):
             if estimate is None:
                 # Nothing to track yet: brake and hold where we are.
                 target = waypoint_estimate(telemetry, np.asarray(telemetry.position_m))
                 command, setpoint = self.controller.step(FlightMode.GOAL, telemetry, target)
             else:
+                # A cleared UAV waits close behind the pad — unless it has lost the pad:
+                # then it climbs back to its station, where the camera sees widest.
                 cleared = (
-                    inputs.flag is not None and inputs.flag.cleared_uav_id == self.config.uav_id
+                    inputs.flag is not None
+                    and inputs.flag.cleared_uav_id == self.config.uav_id
+                    and estimate.valid
                 )
                 command, setpoint = self.controller.step(mode, telemetry, estimate, cleared)
         return CycleOutputs(mode, estimate, detection, tuple(transitions), command, setpoint)

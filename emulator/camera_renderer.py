@@ -17,6 +17,7 @@ geometry that is measured (rover, pad, disc, distractors, occluders) is exact.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -94,6 +95,9 @@ def _clip_near(points_c: np.ndarray) -> np.ndarray:
     return np.array(kept) if kept else np.empty((0, 3))
 
 
+SCENERY_SEED = 20240521  # the emulated field's ground: fixed scenery, see _ground_texture
+
+
 def _periodic_noise(
     rng: np.random.Generator, shape: tuple[int, int], scale_px: float
 ) -> np.ndarray:
@@ -107,21 +111,41 @@ def _periodic_noise(
     return field / max(float(field.max()), 1e-12)
 
 
-def _ground_texture(rng: np.random.Generator) -> np.ndarray:
-    """Grass and soil patches with mid-scale brightness clutter, tiled 2 × 2 for windowing."""
+@functools.cache
+def _ground_texture(seed: int = SCENERY_SEED) -> np.ndarray:
+    """Grass and soil patches with mid-scale brightness clutter, tiled 2 × 2 for windowing.
+
+    The field is scenery, not noise: one texture (built once per process, read
+    only) serves every run. Building it costs more than a short landing's
+    worth of frames, which a campaign of thousands of runs should not pay
+    each time; a run's randomness is in exposure, noise offsets, jitter and
+    drops, all drawn from the run's own generator.
+    """
+    rng = np.random.default_rng(seed)
     patches = _periodic_noise(rng, _TEXTURE_SHAPE, 40.0)
     soil = np.clip((patches - 0.35) * 3.0, 0.0, 1.0)[..., None]
     clutter = 0.75 + 0.5 * _periodic_noise(rng, _TEXTURE_SHAPE, 3.0)[..., None]
     grain = 1.0 + 0.06 * rng.standard_normal((*_TEXTURE_SHAPE, 1))
     tile = (_GRASS_BGR * (1.0 - soil) + _SOIL_BGR * soil) * clutter * grain
     tile = np.clip(tile, 0, 255).astype(np.uint8)
-    return np.tile(tile, (2, 2, 1))
+    texture = np.tile(tile, (2, 2, 1))
+    texture.flags.writeable = False
+    return texture
 
 
-def _sensor_noise(rng: np.random.Generator, shape: tuple[int, int], std: float) -> np.ndarray:
-    """Gaussian noise planes stored offset by 128 in uint8, larger than a frame to window into."""
+@functools.cache
+def _sensor_noise(shape: tuple[int, int], std: float, seed: int = SCENERY_SEED) -> np.ndarray:
+    """Gaussian noise planes stored offset by 128 in uint8, larger than a frame to window into.
+
+    One plane per process (read only); each frame takes a window at a random
+    offset drawn from the run's generator, so frames differ and runs stay
+    pure functions of their seed.
+    """
+    rng = np.random.default_rng(seed + 1)
     noise = rng.normal(0.0, std, (shape[0] + _NOISE_MARGIN_PX, shape[1] + _NOISE_MARGIN_PX, 3))
-    return np.clip(np.rint(noise) + _NOISE_OFFSET, 0, 255).astype(np.uint8)
+    plane = np.clip(np.rint(noise) + _NOISE_OFFSET, 0, 255).astype(np.uint8)
+    plane.flags.writeable = False
+    return plane
 
 
 class CameraRenderer:
@@ -167,8 +191,8 @@ class CameraRenderer:
         self._last_t_s = 0.0
         self._seq = 0
 
-        self._texture = _ground_texture(rng)
-        self._noise = _sensor_noise(rng, self._shape, sensor_noise_std)
+        self._texture = _ground_texture()
+        self._noise = _sensor_noise(self._shape, float(sensor_noise_std))
 
         # Rover-frame geometry, origin at the pad's top centre, x along the heading.
         half_l, half_w, h = body.length_m / 2.0, body.width_m / 2.0, rover.pad_height_m

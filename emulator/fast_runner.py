@@ -18,10 +18,12 @@ import numpy as np
 from companion.control.attitude_mapping import AttitudeLimits
 from companion.control.error_state import Station
 from companion.control.landing_controller import ControllerConfig
-from companion.estimation.truth import TruthEstimator, relative_estimate
+from companion.estimation.estimator_factory import build_estimator, vision_config
+from companion.estimation.truth import relative_estimate
 from companion.landing.automaton import AutomatonConfig
 from companion.messages import (
     AttitudeSetpoint,
+    CameraFrame,
     FlightMode,
     LandingFlag,
     ModeTransition,
@@ -29,6 +31,7 @@ from companion.messages import (
     VehicleTelemetry,
 )
 from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
+from emulator.camera_renderer import CameraRenderer
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
 from emulator.result import RunResult, UavResult
 from emulator.rover_motion import RoverMotion
@@ -38,7 +41,8 @@ from emulator.wind import WindField
 from rover_link.landing_policy import LandingSafetyPolicy, SafetyThresholds
 from rover_link.landing_queue import LandingQueue
 
-SUPPORTED_ESTIMATORS = ("truth",)
+SUPPORTED_ESTIMATORS = ("truth", "vision", "cooperative")
+CAMERA_ESTIMATORS = ("vision", "cooperative")
 
 
 class EstimatorUnavailableError(ValueError):
@@ -80,11 +84,30 @@ def start_state(spec: UavSpec, rover: RoverState) -> QuadrotorState:
 class EmulatedUav:
     """One UAV in fast mode: its airframe (emulator) and its companion pipeline (real)."""
 
-    def __init__(self, spec: UavSpec, scenario: Scenario, rover: RoverState) -> None:
+    def __init__(
+        self,
+        spec: UavSpec,
+        scenario: Scenario,
+        rover: RoverState,
+        estimator: str,
+        camera_rng: np.random.Generator,
+    ) -> None:
         self.spec = spec
         vehicle = scenario.vehicle
         self.airframe = PointMassQuadrotor(vehicle, start_state(spec, rover))
-        self.pipeline = LandingPipeline(pipeline_config(spec, scenario), TruthEstimator())
+        config = pipeline_config(spec, scenario)
+        self.estimator = estimator
+        self.pipeline = LandingPipeline(config, build_estimator(estimator, config))
+        self.renderer: CameraRenderer | None = None
+        if estimator in CAMERA_ESTIMATORS:
+            self.renderer = CameraRenderer(
+                scenario.camera, scenario.disturbance, scenario.rover, camera_rng
+            )
+        self.frame_period_s = 1.0 / scenario.camera.rate_hz
+        self.next_frame_t_s = 0.0
+        self.pending_frame: CameraFrame | None = None
+        self.frames_rendered = 0
+        self.frames_detected = 0
         self.setpoint = AttitudeSetpoint(
             0.0, 0.0, 0.0, rover.heading_rad, 0.0, vehicle.hover_thrust
         )
@@ -101,6 +124,25 @@ class EmulatedUav:
     def telemetry(self, t_s: float) -> VehicleTelemetry:
         return self.airframe.telemetry(t_s, armed=not self.on_pad, landed=self.on_pad)
 
+    def capture(self, t_s: float, rover: RoverState) -> None:
+        """The camera's shutter: a frame from the true pose now, handed over next cycle."""
+        if self.renderer is None or t_s + 1e-9 < self.next_frame_t_s:
+            return
+        self.next_frame_t_s += self.frame_period_s
+        if self.on_pad or self.finished:
+            return
+        state = self.airframe.state
+        frame = self.renderer.render(
+            t_s, state.position_m, state.roll_rad, state.pitch_rad, state.yaw_rad, rover
+        )
+        if frame is not None:
+            self.pending_frame = frame
+            self.frames_rendered += 1
+
+    def take_frame(self) -> CameraFrame | None:
+        frame, self.pending_frame = self.pending_frame, None
+        return frame
+
 
 def pipeline_config(spec: UavSpec, scenario: Scenario) -> PipelineConfig:
     """The companion configuration an integrator would write for this airframe and station."""
@@ -111,12 +153,21 @@ def pipeline_config(spec: UavSpec, scenario: Scenario) -> PipelineConfig:
         height_m=spec.offset_m[2] - scenario.rover.pad_height_m,
     )
     limits = AttitudeLimits(max_tilt_deg=vehicle.max_tilt_deg, hover_thrust=vehicle.hover_thrust)
+    camera = scenario.camera
     return PipelineConfig(
         uav_id=spec.id,
         station=station,
         controller=ControllerConfig(limits=limits),
         automaton=AutomatonConfig(has_goal=spec.goal_m is not None),
         goal_m=spec.goal_m,
+        vision=vision_config(
+            width_px=camera.width_px,
+            height_px=camera.height_px,
+            hfov_deg=camera.hfov_deg,
+            tilt_deg=camera.tilt_deg,
+            pad_height_m=scenario.rover.pad_height_m,
+            pixel_noise_px=scenario.disturbance.pixel_noise_px,
+        ),
     )
 
 
@@ -134,7 +185,14 @@ class FastRun:
         self.rover_motion = RoverMotion(scenario.rover)
         rover0 = self.rover_motion.state_at(0.0)
         seeds = np.random.SeedSequence(scenario.seed).spawn(len(scenario.uavs))
-        self.uavs = [EmulatedUav(spec, scenario, rover0) for spec in scenario.uavs]
+        # Each UAV's camera draws from a child of its own seed: adding a camera leaves
+        # the wind of a seed unchanged.
+        self.uavs = [
+            EmulatedUav(
+                spec, scenario, rover0, self.estimator, np.random.default_rng(seed.spawn(1)[0])
+            )
+            for spec, seed in zip(scenario.uavs, seeds, strict=True)
+        ]
         self.winds = [
             WindField(scenario.disturbance, np.random.default_rng(seed)) for seed in seeds
         ]
@@ -166,7 +224,13 @@ class FastRun:
 
     def _control(self, uav: EmulatedUav, rover: RoverState, flag: LandingFlag) -> None:
         telemetry = uav.telemetry(rover.t_s)
-        out = uav.pipeline.step(CycleInputs(telemetry=telemetry, flag=flag, rover=rover))
+        frame = uav.take_frame()
+        inputs = CycleInputs(
+            telemetry=telemetry, flag=flag, frame=frame, rover=self._rover_heard(uav, rover)
+        )
+        out = uav.pipeline.step(inputs)
+        if out.detection is not None and out.detection.found:
+            uav.frames_detected += 1
         for transition in out.transitions:
             self._on_transition(uav, transition)
         if out.setpoint is not None:
@@ -179,6 +243,12 @@ class FastRun:
         tr.rel_velocity_mps.append(truth.rel_velocity_mps)
         tr.mode.append(out.mode.value)
 
+    def _rover_heard(self, uav: EmulatedUav, rover: RoverState) -> RoverState | None:
+        """What this UAV's companion knows of the rover besides its camera."""
+        if uav.estimator == "vision":
+            return None
+        return rover
+
     def _on_transition(self, uav: EmulatedUav, transition: ModeTransition) -> None:
         uav.trace.transitions.append(transition)
         if transition.from_mode is FlightMode.LAND and transition.to_mode is FlightMode.HOVER_TRACK:
@@ -186,6 +256,11 @@ class FastRun:
         if transition.to_mode is FlightMode.TAKEOFF:
             uav.on_pad = False
         if transition.to_mode is FlightMode.GOAL:
+            self.queue.release(uav.spec.id)
+        if transition.to_mode is FlightMode.ABORTED:
+            uav.finished = True
+            uav.result.outcome = "aborted"
+            uav.result.reason = f"landing aborted: {transition.reason}"
             self.queue.release(uav.spec.id)
 
     def _physics(self, uav: EmulatedUav, wind_index: int, rover: RoverState, dt: float) -> None:
@@ -271,9 +346,10 @@ class FastRun:
         max_steps = math.ceil(self.scenario.max_time_s / dt)
         step = 0
         t_s = 0.0
+        rover_next = self.rover_motion.state_at(0.0)
         while step < max_steps:
             t_s = step * dt
-            rover = self.rover_motion.state_at(t_s)
+            rover = rover_next
             if step % steps_per_control == 0:
                 flag = self._landing_flag(rover)
                 for uav in self.uavs:
@@ -290,8 +366,9 @@ class FastRun:
             rover_next = self.rover_motion.state_at(step * dt)
             for index, uav in enumerate(self.uavs):
                 self._physics(uav, index, rover_next, dt)
+                uav.capture(step * dt, rover_next)
         for uav in self.uavs:
-            if uav.result.touchdown_offset_m is None:
+            if uav.result.touchdown_offset_m is None and uav.result.outcome == "timeout":
                 limit = self.scenario.max_time_s
                 uav.result.reason = f"no touchdown within max_time_s = {limit:g} s"
         result = RunResult(

@@ -62,3 +62,40 @@ def test_without_a_goal_the_uav_stays_landed():
     a.update(_telemetry(5, landed=True), _flag(5), _estimate(5, 0.0))
     assert a.update(_telemetry(60, landed=True), _flag(60), _estimate(60, 0.0)) is None
     assert a.mode is FlightMode.LANDED
+
+
+def _seen(t, height=5.0, age=0.0, valid=True):
+    return TargetEstimate(t, "vision", (1, 0, -height), (0, 0, 0), (0, 0, 0), 0, 0, valid, age)
+
+
+def test_a_descent_on_a_stale_prediction_goes_back_to_hover_track_and_resumes():
+    a = LandingAutomaton(1, AutomatonConfig(lost_in_land_s=0.6, final_height_m=0.5))
+    a.update(_telemetry(0), _flag(0), _seen(0))
+    assert a.mode is FlightMode.LAND
+    assert a.update(_telemetry(1), _flag(1), _seen(1, height=3.0, age=0.5)) is None
+    back = a.update(_telemetry(2), _flag(2), _seen(2, height=3.0, age=0.7))
+    assert back is not None and back.to_mode is FlightMode.HOVER_TRACK
+    assert back.reason == "abort: target lost"
+    # Valid but not yet fresh: it waits for a new fix before descending again.
+    assert a.update(_telemetry(3), _flag(3), _seen(3, age=0.5)) is None
+    again = a.update(_telemetry(4), _flag(4), _seen(4, age=0.0))
+    assert again is not None and again.to_mode is FlightMode.LAND
+
+
+def test_in_the_last_half_metre_a_lost_target_does_not_stop_the_descent():
+    a = LandingAutomaton(1, AutomatonConfig(lost_in_land_s=0.6, final_height_m=0.5))
+    a.update(_telemetry(0), _flag(0), _seen(0))
+    assert a.update(_telemetry(1), _flag(1), _seen(1, height=0.4, age=1.2)) is None
+    assert a.mode is FlightMode.LAND
+
+
+def test_a_target_lost_for_too_long_aborts_the_landing_with_the_reason():
+    a = LandingAutomaton(1, AutomatonConfig(lost_abort_s=10.0))
+    a.update(_telemetry(0), _flag(0), _seen(0))
+    assert a.update(_telemetry(1), _flag(1), None) is not None  # back to hover-track
+    for t in range(2, 11):
+        assert a.update(_telemetry(t), _flag(t), _seen(t, age=t, valid=False)) is None
+    aborted = a.update(_telemetry(11), _flag(11), _seen(11, age=11, valid=False))
+    assert aborted is not None and aborted.to_mode is FlightMode.ABORTED
+    assert a.abort_reason == "target lost for 10 s"
+    assert a.update(_telemetry(12), _flag(12), _seen(12)) is None  # aborted stays aborted

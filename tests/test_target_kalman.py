@@ -5,6 +5,7 @@ import pytest
 
 from companion.estimation.target_kalman import (
     KalmanTuning,
+    ManeuveringTargetKalman,
     TargetKalman,
     control_matrix,
     transition_matrix,
@@ -143,3 +144,50 @@ def test_tuning_refuses_impossible_values():
         KalmanTuning(accel_psd_m2ps3=0.0)
     with pytest.raises(ValueError):
         KalmanTuning(max_consecutive_rejections=0)
+
+
+def test_maneuvering_filter_learns_the_rover_acceleration_the_paper_model_lags():
+    """A rover braking and turning at (0.8, −0.5) m/s²: vision-only fixes, UAV hovering."""
+    accel = np.array([0.8, -0.5])
+    p0, v0 = np.array([6.0, 2.0]), np.array([2.0, 0.0])
+    results = {}
+    for name, kf in (("paper", TargetKalman()), ("maneuvering", ManeuveringTargetKalman())):
+        rng = np.random.default_rng(3)
+        velocity_errors, learned = [], []
+        for k in range(240):  # 8 s at 30 Hz
+            t = k * DT
+            truth = p0 + v0 * t + 0.5 * accel * t * t
+            if kf.initialised:
+                kf.predict(DT)
+            kf.update(tuple(truth + rng.normal(0.0, NOISE_M, 2)), R)
+            if t > 3.0:
+                velocity_errors.append(np.linalg.norm(kf.velocity_xy - (v0 + accel * t)))
+                learned.append(kf.rover_acceleration_xy)
+        rms = float(np.sqrt(np.mean(np.square(velocity_errors))))
+        results[name] = (np.mean(learned, axis=0), rms)
+    learned, rms = results["maneuvering"]
+    # Mean-reverting (τ = 1 s, tuned on the corners of the paper's staircase), so it
+    # under-reads a *constant* acceleration (≈ 0.65 of it here): direction right,
+    # size partly, and the velocity lags less.
+    along = learned @ accel / (accel @ accel)
+    assert 0.4 < along < 1.2
+    across = learned[0] * accel[1] - learned[1] * accel[0]
+    assert abs(across) / np.linalg.norm(accel) < 0.1
+    assert results["paper"][0].tolist() == [0.0, 0.0]
+    assert rms < 0.8 * results["paper"][1]
+
+
+def test_maneuvering_filter_lets_a_learned_acceleration_fade_while_blind():
+    tuning = KalmanTuning(rover_accel_tau_s=1.0)
+    kf = ManeuveringTargetKalman(tuning)
+    rng = np.random.default_rng(4)
+    accel = np.array([1.0, 0.0])
+    for k in range(150):
+        t = k * DT
+        if kf.initialised:
+            kf.predict(DT)
+        kf.update(tuple(0.5 * accel * t * t + rng.normal(0.0, NOISE_M, 2)), R)
+    learned = np.linalg.norm(kf.rover_acceleration_xy)
+    for _ in range(60):  # 2 s without a fix
+        kf.predict(DT)
+    assert np.linalg.norm(kf.rover_acceleration_xy) == pytest.approx(learned * np.exp(-2.0), 0.01)

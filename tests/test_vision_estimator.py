@@ -173,7 +173,9 @@ def test_converges_to_truth_from_noisy_pixels():
     p, v = chase.uav(out[-1][0])
     assert last.rel_position_m[2] == pytest.approx(PAD_HEIGHT_M - p[2])  # z from telemetry
     assert last.rel_velocity_mps[2] == pytest.approx(-v[2])
-    assert last.rover_acceleration_mps2 == (0.0, 0.0, 0.0)
+    # Straight rover: the learned acceleration is noise, and small.
+    assert last.rover_acceleration_mps2[2] == 0.0
+    assert math.hypot(*last.rover_acceleration_mps2[:2]) < 0.3
     cov = estimator.covariance
     assert cov.shape == (4, 4) and np.all(np.linalg.eigvalsh(cov) > 0)
     assert np.sqrt(cov[0, 0]) < 0.1
@@ -184,10 +186,12 @@ def test_heading_follows_a_rover_at_2_mps_along_30_degrees():
     estimator, _ = make(chase, noise_px=1.0)
     out = fly(estimator, chase, 10.0)
     headings = [math.degrees(est.rover_heading_rad) for t, est in out if t > 3.0]
-    assert max(abs(h - 30.0) for h in headings) < 5.0
+    assert max(abs(h - 30.0) for h in headings) < 7.0
     assert abs(np.mean(headings) - 30.0) < 1.0
     rates = np.array([est.rover_yaw_rate_radps for t, est in out if t > 3.0])
-    assert np.sqrt(np.mean(rates**2)) < 0.1
+    # The velocity it reads comes from the filter that also learns the rover's
+    # acceleration, a little noisier than a constant-velocity one (peak 6°, ~6°/s RMS).
+    assert np.sqrt(np.mean(rates**2)) < 0.15
 
 
 def test_a_standing_rover_keeps_the_heading_the_uav_first_saw_it_with():

@@ -16,7 +16,8 @@ The reference depends on the mode:
     ``capture_radius_m``) above the pad, so it descends only as it closes in
     and the target stays ahead of the forward-tilted camera. The horizontal
     error counts ``closing_lookahead_s`` of relative motion on top, so a UAV
-    still sliding over the pad is not yet 'there'. Once inside the
+    still sliding over the pad is not yet 'there' (faded out over the last
+    ``final_height_m``, where the pad is below the camera's view). Once inside the
     capture radius the reference sits ``sink_m`` below the pad so the UAV
     touches down instead of approaching the surface asymptotically; the
     descent speed itself is bounded by ``vertical_reference``.
@@ -39,6 +40,8 @@ class GlideCone:
     capture_radius_m: float = 0.25
     sink_m: float = 0.4
     closing_lookahead_s: float = 1.0
+    final_height_m: float = 0.6
+    bearing_blend_m: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -113,7 +116,12 @@ def reference_offset(
         return rel_p, rel_v, None  # the estimate already points at the waypoint
     if mode is FlightMode.LAND:
         horizontal = math.hypot(rel_p[0], rel_p[1])
-        closing = math.hypot(rel_v[0], rel_v[1]) * cone.closing_lookahead_s
+        # The closing look-ahead fades out over the last ``final_height_m``: there the
+        # pad has left the camera's view, the relative velocity is a prediction that
+        # only grows worse, and hovering a hand's width above the pad while it drifts
+        # is the one thing not to do.
+        fade = min(1.0, max(0.0, -rel_p[2]) / cone.final_height_m)
+        closing = math.hypot(rel_v[0], rel_v[1]) * cone.closing_lookahead_s * fade
         gate = max(0.0, horizontal + closing - cone.capture_radius_m)
         target_height = cone.cone_slope * gate if gate > 0.0 else -cone.sink_m
         # The cone is followed both ways (a UAV that falls behind climbs back
@@ -129,6 +137,30 @@ def reference_offset(
     # HOVER_TRACK, not cleared: wait at the station.
     _behind_rover(rel_p, rel_v, estimate, station.behind_m, station.left_m)
     return rel_p, rel_v, station.height_m
+
+
+def yaw_reference(
+    mode: FlightMode, estimate: TargetEstimate, rel_p: np.ndarray, cone: GlideCone
+) -> float:
+    """The heading to hold: the rover's, except while a descent still has ground to cover.
+
+    In LAND the camera must keep the pad in view, and the pad lies along the
+    line of sight, not along the rover's heading: after a corner the two
+    differ by tens of degrees, and a vision-only heading estimate lags the
+    corner too. So the yaw reference turns to the bearing of the pad while
+    it is more than ``bearing_blend_m`` beyond the capture radius away, and
+    blends back to the rover's heading as the UAV closes in (straight
+    behind the rover the two agree).
+    """
+    heading = estimate.rover_heading_rad
+    if mode is not FlightMode.LAND:
+        return heading
+    horizontal = math.hypot(rel_p[0], rel_p[1])
+    weight = min(1.0, max(0.0, (horizontal - cone.capture_radius_m) / cone.bearing_blend_m))
+    if weight <= 0.0:
+        return heading
+    bearing = math.atan2(rel_p[1], rel_p[0])
+    return wrap_angle(heading + weight * wrap_angle(bearing - heading))
 
 
 def error_state(
@@ -155,5 +187,5 @@ def error_state(
     yaw = telemetry.yaw_rad
     e_x, e_y = rotate_to_heading(rel_p[0], rel_p[1], yaw)
     v_x, v_y = rotate_to_heading(rel_v[0], rel_v[1], yaw)
-    e_yaw = wrap_angle(estimate.rover_heading_rad - yaw)
+    e_yaw = wrap_angle(yaw_reference(mode, estimate, rel_p, cone) - yaw)
     return np.array([e_x, v_x, e_y, v_y, e_z, e_z_dot, e_yaw])

@@ -58,6 +58,9 @@ class KalmanTuning:
     initial_velocity_std_mps: float = 5.0
     gate_chi2: float = 13.8
     max_consecutive_rejections: int = 5
+    rover_jerk_psd_m2ps5: float = 1.0
+    rover_accel_tau_s: float = 1.0
+    initial_rover_accel_std_mps2: float = 0.5
 
     def __post_init__(self) -> None:
         if self.accel_psd_m2ps3 <= 0.0 or self.measurement_std_m <= 0.0:
@@ -66,6 +69,8 @@ class KalmanTuning:
             raise ValueError("initial velocity std and gate must be positive")
         if self.max_consecutive_rejections < 1:
             raise ValueError("max_consecutive_rejections must be at least 1")
+        if self.rover_jerk_psd_m2ps5 <= 0.0 or self.rover_accel_tau_s <= 0.0:
+            raise ValueError("rover jerk density and acceleration time constant must be positive")
 
 
 def transition_matrix(dt_s: float) -> np.ndarray:
@@ -83,6 +88,9 @@ def control_matrix(dt_s: float) -> np.ndarray:
 
 class TargetKalman:
     """The relative-position filter; initialises itself on the first measurement."""
+
+    _pos: list[int] = _POSITION
+    _vel: list[int] = _VELOCITY
 
     def __init__(self, tuning: KalmanTuning | None = None) -> None:
         self.tuning = tuning or KalmanTuning()
@@ -154,8 +162,9 @@ class TargetKalman:
         """yᵀS⁻¹y of a measurement against the prediction: what the gate compares with χ²."""
         cov = self._kf.R if measurement_cov is None else measurement_cov
         x = self._kf.x
-        y = np.array([measurement_xy[0] - x[0, 0], measurement_xy[1] - x[2, 0]])
-        s = self._kf.P[np.ix_(_POSITION, _POSITION)] + cov
+        i, j = self._pos
+        y = np.array([measurement_xy[0] - x[i, 0], measurement_xy[1] - x[j, 0]])
+        s = self._kf.P[np.ix_(self._pos, self._pos)] + cov
         return float(y @ np.linalg.solve(s, y))
 
     def update(
@@ -193,11 +202,16 @@ class TargetKalman:
 
     @property
     def position_xy(self) -> np.ndarray:
-        return self._kf.x[_POSITION, 0].copy()
+        return self._kf.x[self._pos, 0].copy()
 
     @property
     def velocity_xy(self) -> np.ndarray:
-        return self._kf.x[_VELOCITY, 0].copy()
+        return self._kf.x[self._vel, 0].copy()
+
+    @property
+    def rover_acceleration_xy(self) -> np.ndarray:
+        """The paper's model has none: the rover is assumed not to accelerate (assumption 4)."""
+        return np.zeros(2)
 
     @property
     def state(self) -> np.ndarray:
@@ -208,3 +222,100 @@ class TargetKalman:
     def covariance(self) -> np.ndarray:
         """P, 4×4, in the order of X (a copy)."""
         return self._kf.P.copy()
+
+
+_MANEUVER_POSITION = [0, 3]
+_MANEUVER_VELOCITY = [1, 4]
+_MANEUVER_ACCEL = [2, 5]
+
+
+class ManeuveringTargetKalman(TargetKalman):
+    """The filter with the rover's acceleration as two more states, for vision alone.
+
+    X = [x, v_x, a_x, y, v_y, a_y]: the relative position and velocity as in
+    the paper, plus the *rover's* acceleration a (the UAV's own is the known
+    input u, as before), so ẍ_rel = a − a_UAV. The rover's acceleration is a
+    white-jerk process (filterpy's ``Q_continuous_white_noise`` of dimension
+    3, density ``rover_jerk_psd_m2ps5``) that decays toward zero with
+    ``rover_accel_tau_s`` while unobserved — a Singer-like model: turns and
+    speed changes end, and a blind prediction should not extrapolate one
+    forever.
+
+    Why: vision alone cannot be told the rover's acceleration, and without it
+    a UAV lags a rover in a 1 m-radius corner (1 m/s²) by ~0.45 m at
+    touchdown — the pad's half width — where the constant-velocity model
+    with the true acceleration lands within 0.06 m (paper Fig. 6e scenario,
+    measured). Position fixes at 30 Hz observe the acceleration well. With
+    a known rover state (cooperative) the paper's four-state filter is used.
+    """
+
+    _pos = _MANEUVER_POSITION
+    _vel = _MANEUVER_VELOCITY
+
+    def __init__(self, tuning: KalmanTuning | None = None) -> None:
+        self.tuning = tuning or KalmanTuning()
+        self._kf = KalmanFilter(dim_x=6, dim_z=2, dim_u=2)
+        self._kf.H = np.array([[1.0, 0, 0, 0, 0, 0], [0, 0, 0, 1.0, 0, 0]])
+        self._kf.R = np.eye(2) * self.tuning.measurement_std_m**2
+        self._q_unit = Q_continuous_white_noise(
+            dim=3, dt=1.0, spectral_density=self.tuning.rover_jerk_psd_m2ps5, block_size=2
+        )
+        self._matrices_dt_s = -1.0
+        self.initialised = False
+        self.age_s = 0.0
+        self.consecutive_rejections = 0
+        self.last_mahalanobis2 = 0.0
+
+    def initialise(
+        self,
+        measurement_xy: tuple[float, float],
+        measurement_cov: np.ndarray | None = None,
+        velocity_xy: tuple[float, float] = (0.0, 0.0),
+        age_s: float = 0.0,
+    ) -> None:
+        cov = self._kf.R if measurement_cov is None else np.asarray(measurement_cov, dtype=float)
+        x = np.zeros((6, 1))
+        x[self._pos, 0] = measurement_xy
+        x[self._vel, 0] = velocity_xy
+        self._kf.x = x
+        p = np.eye(6)
+        p[_MANEUVER_VELOCITY, _MANEUVER_VELOCITY] = self.tuning.initial_velocity_std_mps**2
+        p[_MANEUVER_ACCEL, _MANEUVER_ACCEL] = self.tuning.initial_rover_accel_std_mps2**2
+        p[np.ix_(self._pos, self._pos)] = cov
+        self._kf.P = p
+        self.initialised = True
+        self.age_s = age_s
+        self.consecutive_rejections = 0
+
+    def _matrices(self, dt_s: float) -> None:
+        """F, B, Q for this step (Q scaled from the unit-step matrix, as in the base class)."""
+        if dt_s == self._matrices_dt_s:
+            return
+        decay = float(np.exp(-dt_s / self.tuning.rover_accel_tau_s))
+        axis = np.array([[1.0, dt_s, 0.5 * dt_s * dt_s], [0.0, 1.0, dt_s], [0.0, 0.0, decay]])
+        f = np.zeros((6, 6))
+        f[:3, :3] = axis
+        f[3:, 3:] = axis
+        self._kf.F = f
+        half = 0.5 * dt_s * dt_s
+        b = np.zeros((6, 2))
+        b[0, 0], b[1, 0], b[3, 1], b[4, 1] = half, dt_s, half, dt_s
+        self._kf.B = b
+        s = np.array([dt_s**2.5, dt_s**1.5, dt_s**0.5] * 2)
+        self._kf.Q = self._q_unit * np.outer(s, s)
+        self._matrices_dt_s = dt_s
+
+    @property
+    def rover_acceleration_xy(self) -> np.ndarray:
+        return self._kf.x[_MANEUVER_ACCEL, 0].copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """X = [x, v_x, a_x, y, v_y, a_y] (a copy)."""
+        return self._kf.x[:, 0].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """P over [x, v_x, y, v_y], 4×4 as the base class's (a copy)."""
+        keep = [0, 1, 3, 4]
+        return self._kf.P[np.ix_(keep, keep)].copy()

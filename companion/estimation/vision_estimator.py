@@ -44,7 +44,11 @@ from filterpy.kalman import KalmanFilter
 
 from companion.estimation.camera_geometry import Attitude, MountedCamera
 from companion.estimation.ground_homography import ground_homography, ground_jacobian, map_to_ground
-from companion.estimation.target_kalman import KalmanTuning, TargetKalman
+from companion.estimation.target_kalman import (
+    KalmanTuning,
+    ManeuveringTargetKalman,
+    TargetKalman,
+)
 from companion.messages import CameraFrame, Detection, RoverState, TargetEstimate, VehicleTelemetry
 
 
@@ -78,6 +82,7 @@ class VisionEstimatorConfig:
     heading_min_speed_mps: float = 0.3
     heading_accel_psd: float = 0.05
     use_rover_state: bool = False
+    maneuvering_filter: bool = True
     kalman: KalmanTuning = field(default_factory=KalmanTuning)
 
 
@@ -162,8 +167,16 @@ class RoverHeadingTracker:
     noise — the heading is held and the yaw rate reported as zero.
     """
 
-    def __init__(self, min_speed_mps: float, yaw_accel_psd: float) -> None:
+    def __init__(
+        self,
+        min_speed_mps: float,
+        yaw_accel_psd: float,
+        max_yaw_rate_radps: float = math.radians(90.0),
+        coast_tau_s: float = 0.7,
+    ) -> None:
         self.min_speed_mps = min_speed_mps
+        self.max_yaw_rate_radps = max_yaw_rate_radps
+        self.coast_tau_s = coast_tau_s
         self._kf = KalmanFilter(dim_x=2, dim_z=1)
         self._kf.H = np.array([[1.0, 0.0]])
         self._q_unit = Q_continuous_white_noise(2, 1.0, yaw_accel_psd)
@@ -180,11 +193,26 @@ class RoverHeadingTracker:
 
     @property
     def yaw_rate_radps(self) -> float:
-        return float(self._kf.x[1, 0]) if self.moving else 0.0
+        """The filter's yaw rate, clamped to what a ground vehicle does."""
+        if not self.moving:
+            return 0.0
+        limit = self.max_yaw_rate_radps
+        return max(-limit, min(limit, float(self._kf.x[1, 0])))
+
+    def yaw_rate_at(self, t_s: float) -> float:
+        """The yaw rate coasting from the last update: it decays, because turns end.
+
+        Holding it would spin a target lost in a corner round and round (seen
+        on the staircase before this: 110°/s of phantom yaw after 2 s blind).
+        """
+        age = max(0.0, t_s - self._t_s)
+        return self.yaw_rate_radps * math.exp(-age / self.coast_tau_s)
 
     def heading_at(self, t_s: float) -> float:
-        """The heading extrapolated with the yaw rate from the last update to ``t_s``."""
-        return wrap_angle(float(self._kf.x[0, 0]) + self.yaw_rate_radps * (t_s - self._t_s))
+        """The heading extrapolated with the decaying yaw rate from the last update to ``t_s``."""
+        age = max(0.0, t_s - self._t_s)
+        turned = self.yaw_rate_radps * self.coast_tau_s * (1.0 - math.exp(-age / self.coast_tau_s))
+        return wrap_angle(float(self._kf.x[0, 0]) + turned)
 
     def update(
         self, ground_velocity_xy: tuple[float, float], velocity_std_mps: float, t_s: float
@@ -230,13 +258,19 @@ class VisionEstimator:
     def __init__(self, config: VisionEstimatorConfig, detector: TargetDetector) -> None:
         self.config = config
         self.detector = detector
-        self.kalman = TargetKalman(config.kalman)
+        self.kalman = self._new_filter()
         self.heading = RoverHeadingTracker(config.heading_min_speed_mps, config.heading_accel_psd)
         self.history = TelemetryHistory(config.history_s)
         self.last_detection: Detection | None = None
         self.last_fix: GroundFix | None = None
         self._filter_t_s = 0.0
         self._last_t_s: float | None = None
+
+    def _new_filter(self) -> TargetKalman:
+        """The paper's filter when the rover's state is known, else one that learns its motion."""
+        if self.config.maneuvering_filter and not self.config.use_rover_state:
+            return ManeuveringTargetKalman(self.config.kalman)
+        return TargetKalman(self.config.kalman)
 
     def reset(self) -> None:
         """Forget the target and the history; the next detection starts over."""
@@ -278,7 +312,7 @@ class VisionEstimator:
         ax, ay = self.history.mean_acceleration(t0_s, t1_s)
         if rover is not None:
             return rover.acceleration_mps2[0] - ax, rover.acceleration_mps2[1] - ay
-        return -ax, -ay
+        return -ax, -ay  # the rover's part, if modelled, is the filter's own state
 
     def _predict_to(self, t_s: float, rover: RoverState | None) -> None:
         if t_s > self._filter_t_s:
@@ -351,9 +385,10 @@ class VisionEstimator:
             accel = rover.acceleration_mps2
             heading, yaw_rate = rover.heading_rad, rover.yaw_rate_radps
         else:
-            accel = (0.0, 0.0, 0.0)
+            rover_a = self.kalman.rover_acceleration_xy
+            accel = (float(rover_a[0]), float(rover_a[1]), 0.0)
             heading = self.heading.heading_at(telemetry.t_s)
-            yaw_rate = self.heading.yaw_rate_radps
+            yaw_rate = self.heading.yaw_rate_at(telemetry.t_s)
         return TargetEstimate(
             t_s=telemetry.t_s,
             source=self.source,
@@ -367,4 +402,5 @@ class VisionEstimator:
             rover_heading_rad=heading,
             rover_yaw_rate_radps=yaw_rate,
             valid=self.kalman.age_s < self.config.max_age_s,
+            fix_age_s=self.kalman.age_s,
         )

@@ -6,6 +6,14 @@ descent the UAV goes back to HOVER_TRACK (climbing back to its station) —
 unless it is already below ``commit_height_m`` over the pad, where turning
 back is more dangerous than finishing. Touchdown (the autopilot's landed
 state) ends LAND. With a goal, the UAV then waits, takes off and flies to it.
+
+A lost target: a descent flown on a prediction older than
+``lost_in_land_s`` goes back to HOVER_TRACK above ``final_height_m`` (the
+cleared UAV then holds its height close behind the pad, where the
+forward-tilted camera finds it again, and LAND resumes once it has a fresh
+fix); below it the pad is expected to be out of view and the descent goes
+on. No usable estimate for ``lost_abort_s`` aborts the landing: ABORTED holds
+and climbs, and the reason says why.
 """
 
 from __future__ import annotations
@@ -26,6 +34,10 @@ class AutomatonConfig:
     commit_height_m: float = 0.5
     wait_after_landing_s: float = 2.0
     has_goal: bool = False
+    lost_in_land_s: float = 0.6
+    final_height_m: float = 0.5
+    resume_fix_age_s: float = 0.1
+    lost_abort_s: float = 10.0
 
 
 class LandingAutomaton:
@@ -34,6 +46,9 @@ class LandingAutomaton:
         self.config = config
         self.mode = FlightMode.HOVER_TRACK
         self._landed_at_s: float | None = None
+        self._tracking_since_s: float | None = None
+        self._lost_since_s: float | None = None
+        self.abort_reason = ""
 
     def _switch(self, t_s: float, to_mode: FlightMode, reason: str) -> ModeTransition:
         transition = ModeTransition(t_s, self.uav_id, self.mode, to_mode, reason)
@@ -51,15 +66,30 @@ class LandingAutomaton:
     ) -> ModeTransition | None:
         """Advance on one control cycle's inputs; returns the switch if one happened."""
         t_s, mode = telemetry.t_s, self.mode
+        cfg = self.config
         tracking = estimate is not None and estimate.valid
+        if mode in (FlightMode.HOVER_TRACK, FlightMode.LAND) and not telemetry.landed:
+            # Counted from the first cycle without a usable estimate (on whatever clock
+            # the caller runs: emulator time, or a service's monotonic clock).
+            if tracking:
+                self._lost_since_s = None
+            elif self._lost_since_s is None:
+                self._lost_since_s = t_s
+            elif t_s - self._lost_since_s >= cfg.lost_abort_s:
+                self.abort_reason = f"target lost for {cfg.lost_abort_s:g} s"
+                return self._switch(t_s, FlightMode.ABORTED, self.abort_reason)
         if mode is FlightMode.HOVER_TRACK:
-            if self.cleared_to_land(flag) and tracking:
+            fresh = estimate is not None and estimate.fix_age_s <= cfg.resume_fix_age_s
+            if self.cleared_to_land(flag) and tracking and fresh:
                 return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
         elif mode is FlightMode.LAND:
             if telemetry.landed:
                 self._landed_at_s = t_s
                 return self._switch(t_s, FlightMode.LANDED, "touchdown")
             height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
+            stale = estimate is None or estimate.fix_age_s > cfg.lost_in_land_s
+            if stale and height > cfg.final_height_m:
+                return self._switch(t_s, FlightMode.HOVER_TRACK, "abort: target lost")
             if not self.cleared_to_land(flag) and height > self.config.commit_height_m:
                 reason = "rover: unsafe" if flag is not None and not flag.safe else "not cleared"
                 return self._switch(t_s, FlightMode.HOVER_TRACK, f"abort: {reason}")
