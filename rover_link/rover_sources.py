@@ -164,7 +164,8 @@ class MavlinkRoverSource(RoverSource):
 
     async def next_state(self, timeout_s: float) -> RoverState | None:
         try:
-            return await asyncio.wait_for(self._states.get(), timeout_s)
+            async with asyncio.timeout(timeout_s):  # not wait_for: see transports.base
+                return await self._states.get()
         except TimeoutError:
             return None
 

@@ -53,7 +53,10 @@ class BlockingWorker:
 
     async def run(self, fn: Callable[..., _T], *args: Any, timeout_s: float) -> _T:
         """``fn(*args)`` on the worker thread; ``TimeoutError`` if it takes longer than that."""
-        return await asyncio.wait_for(self.submit(fn, *args), timeout_s)
+        # asyncio.timeout, not wait_for: on 3.11 wait_for can swallow a cancellation
+        # (see rover_link.transports.base), and camera loops must stop when told.
+        async with asyncio.timeout(timeout_s):
+            return await self.submit(fn, *args)
 
     async def stop(self, timeout_s: float) -> bool:
         """Let the current call finish, skip queued ones, end the thread; True if it ended."""

@@ -5,6 +5,12 @@ only ``send`` / ``recv`` / ``close`` of CAN-style frames, so CAN, the UDP
 radio and the serial radio are interchangeable by a name in the config.
 ``recv`` takes a timeout because every wait on the outside world must end:
 ``None`` means "nothing arrived in time", which the callers treat as silence.
+
+Timeouts are ``async with asyncio.timeout(...)``, never ``asyncio.wait_for``:
+on Python 3.11, ``wait_for`` swallows a cancellation that lands in the same
+loop iteration as the awaited item (CPython gh-86296, fixed in 3.12), and a
+``while True: await link.recv(...)`` task then never ends — seen as a rover
+daemon ignoring SIGTERM about one hil run in four while frames were flowing.
 """
 
 from __future__ import annotations

@@ -71,7 +71,8 @@ class CanTransport(Transport):
             if remaining <= 0:
                 return None
             try:
-                message = await asyncio.wait_for(self._reader.get_message(), remaining)
+                async with asyncio.timeout(remaining):  # not wait_for: see transports.base
+                    message = await self._reader.get_message()
             except TimeoutError:
                 return None
             if (

@@ -161,7 +161,8 @@ class SerialRadioTransport(Transport):
 
     async def recv(self, timeout_s: float) -> Frame | None:
         try:
-            return await asyncio.wait_for(self._frames.get(), timeout_s)
+            async with asyncio.timeout(timeout_s):  # not wait_for: see transports.base
+                return await self._frames.get()
         except TimeoutError:
             return None
 

@@ -126,7 +126,8 @@ class UdpRadioTransport(Transport):
 
     async def recv(self, timeout_s: float) -> Frame | None:
         try:
-            return await asyncio.wait_for(self._receiver.frames.get(), timeout_s)
+            async with asyncio.timeout(timeout_s):  # not wait_for: see transports.base
+                return await self._receiver.frames.get()
         except TimeoutError:
             return None
 
