@@ -13,6 +13,12 @@ def _parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="performance figures of SPEC §6, side by side")
     bench.add_argument("--json", dest="json_out", help="write the figures as JSON here")
     bench.add_argument("--scenario", help="scenario for the emulator real-time factor")
+    run = sub.add_parser("run", help="the on-vehicle service: fly offboard through MAVSDK")
+    run.add_argument("--config", required=True, help="the service's TOML config")
+    run.add_argument("--stats-json", help="write setpoint counts and latency here on exit")
+    run.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
+    check = sub.add_parser("check-config", help="validate a service config; exit 2 if bad")
+    check.add_argument("--config", required=True, help="the service's TOML config")
     return parser
 
 
@@ -27,6 +33,14 @@ def main(argv: list[str] | None = None) -> None:
             out = Path(args.json_out)
             out.parent.mkdir(parents=True, exist_ok=True)
             out.write_text(json.dumps(figures, indent=2) + "\n")
+    elif args.command == "run":
+        from companion.service.main import run
+
+        raise SystemExit(run(args.config, args.stats_json, args.log_level))
+    elif args.command == "check-config":
+        from companion.service.main import check_config
+
+        raise SystemExit(check_config(args.config))
 
 
 if __name__ == "__main__":

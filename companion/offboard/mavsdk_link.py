@@ -27,6 +27,8 @@ from companion.offboard.vehicle_link import VehicleLink, VehicleLinkError
 log = logging.getLogger(__name__)
 
 COMMAND_TIMEOUT_S = 5.0
+OFFBOARD_PRIME_SETPOINTS = 10
+OFFBOARD_PRIME_PERIOD_S = 0.02
 
 
 def _errors() -> tuple[type[BaseException], ...]:
@@ -58,6 +60,7 @@ class MavsdkVehicleLink(VehicleLink):
         self.armed = False
         self.landed = True
         self.health_ok = False
+        self.armable = False
         self.flight_mode = ""
         self._telemetry: VehicleTelemetry | None = None
         self._pending: set[asyncio.Future[Any]] = set()
@@ -136,7 +139,10 @@ class MavsdkVehicleLink(VehicleLink):
         self.landed = getattr(state, "name", str(state)) == "ON_GROUND"
 
     def _on_health(self, health: Any) -> None:
-        self.health_ok = bool(health.is_local_position_ok and health.is_armable)
+        # Ready to fly needs a local position; "armable" is PX4's verdict on arming, which
+        # the arm command itself reports (refused with a reason) when it matters.
+        self.health_ok = bool(health.is_local_position_ok)
+        self.armable = bool(health.is_armable)
 
     def _on_mode(self, mode: Any) -> None:
         self.flight_mode = getattr(mode, "name", str(mode))
@@ -166,7 +172,7 @@ class MavsdkVehicleLink(VehicleLink):
             if self._telemetry is not None and self.health_ok:
                 return
             await asyncio.sleep(0.05)
-        missing = "telemetry" if self._telemetry is None else "health (local position, armable)"
+        missing = "telemetry" if self._telemetry is None else "local position (health)"
         raise VehicleLinkError(f"autopilot not ready after {timeout_s:g} s: no {missing}")
 
     # -- commands -----------------------------------------------------------------------------
@@ -226,7 +232,11 @@ class MavsdkVehicleLink(VehicleLink):
 
     async def start_offboard(self, initial: AttitudeSetpoint) -> None:
         offboard = self._offboard()
-        await self.send_setpoint(initial)
+        # PX4 accepts offboard only once a setpoint *stream* is up (> 2 Hz, two in a row):
+        # prime it for a moment first, as PX4's offboard guide asks.
+        for _ in range(OFFBOARD_PRIME_SETPOINTS):
+            await self.send_setpoint(initial)
+            await asyncio.sleep(OFFBOARD_PRIME_PERIOD_S)
         await self._command("start offboard", offboard.start)
 
     async def send_setpoint(self, setpoint: AttitudeSetpoint) -> None:

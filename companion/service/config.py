@@ -1,0 +1,229 @@
+"""The companion service's TOML config, validated once at the edge into typed settings.
+
+Every problem is reported with the file and the key that holds it (``key
+'vehicle.connection_url': expected ...``), all of them at once, so
+``companion check-config`` in a deploy script shows the whole list. The
+table reader and the rover-link table are the rover daemon's own
+(``rover_link.daemon_config``), so both services speak one config dialect
+and one ``[rover_link]`` table means the same on both ends.
+
+The core never reads files: ``ServiceConfig.pipeline_config()`` turns the
+validated figures into the ``PipelineConfig`` the pipeline takes.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from companion.control.attitude_mapping import AttitudeLimits
+from companion.control.error_state import Station
+from companion.control.landing_controller import ControllerConfig
+from companion.estimation.estimator_factory import ESTIMATOR_NAMES, vision_config
+from companion.landing.automaton import AutomatonConfig
+from companion.pipeline import PipelineConfig
+from companion.sensing.camera_source import CameraConfig, CameraConfigError
+from companion.service.app_watchdog import WatchdogConfig
+from rover_link.daemon_config import ConfigError, LinkSettings, _link, _Table
+from rover_link.transports.serial_radio import SerialSettings
+from rover_link.transports.udp_radio import UdpSettings
+
+__all__ = ["ConfigError", "ServiceConfig", "load_service_config", "parse_service_config"]
+
+URL_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "serial://")
+CAMERA_ESTIMATORS = ("vision", "cooperative")
+
+
+@dataclass(frozen=True)
+class VehicleSettings:
+    connection_url: str
+    system_id: int | None = None
+    connect_timeout_s: float = 30.0
+    ready_timeout_s: float = 30.0
+    takeoff_altitude_m: float = 5.0
+    takeoff_timeout_s: float = 30.0
+    hover_thrust: float = 0.5
+    max_tilt_deg: float = 35.0
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    uav_id: int
+    estimator: str
+    station_behind_m: float
+    station_left_m: float
+    station_height_m: float
+    goal_m: tuple[float, float, float] | None = None
+    goal_radius_m: float = 1.0
+    control_rate_hz: float = 50.0
+    status_rate_hz: float = 5.0
+
+
+@dataclass(frozen=True)
+class VisionSettings:
+    width_px: int = 640
+    height_px: int = 480
+    hfov_deg: float = 90.0
+    tilt_deg: float = 45.0
+    pad_height_m: float = 0.4
+    pixel_noise_px: float = 0.0
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    vehicle: VehicleSettings
+    mission: MissionSettings
+    rover_link: LinkSettings
+    camera: CameraConfig | None = None
+    vision: VisionSettings = field(default_factory=VisionSettings)
+    watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
+    source_path: str = ""
+
+    @property
+    def uses_camera(self) -> bool:
+        return self.mission.estimator in CAMERA_ESTIMATORS
+
+    def pipeline_config(self) -> PipelineConfig:
+        """The pipeline's configuration, built exactly as fast mode builds it for an airframe."""
+        m, v = self.mission, self.vision
+        limits = AttitudeLimits(
+            max_tilt_deg=self.vehicle.max_tilt_deg, hover_thrust=self.vehicle.hover_thrust
+        )
+        return PipelineConfig(
+            uav_id=m.uav_id,
+            station=Station(
+                behind_m=m.station_behind_m, left_m=m.station_left_m, height_m=m.station_height_m
+            ),
+            controller=ControllerConfig(limits=limits),
+            automaton=AutomatonConfig(has_goal=m.goal_m is not None),
+            goal_m=m.goal_m,
+            vision=vision_config(
+                width_px=v.width_px,
+                height_px=v.height_px,
+                hfov_deg=v.hfov_deg,
+                tilt_deg=v.tilt_deg,
+                pad_height_m=v.pad_height_m,
+                pixel_noise_px=v.pixel_noise_px,
+            ),
+        )
+
+
+def _vehicle(t: _Table) -> VehicleSettings:
+    url = t.text("connection_url", None)
+    if url and not url.startswith(URL_SCHEMES):
+        t.error("connection_url", "a MAVSDK URL starting with " + " or ".join(URL_SCHEMES), url)
+    system_id = t.optional_integer("system_id", 1, 255)
+    settings = VehicleSettings(
+        connection_url=url,
+        system_id=system_id,
+        connect_timeout_s=t.number("connect_timeout_s", 30.0, 0.0, low_open=True),
+        ready_timeout_s=t.number("ready_timeout_s", 30.0, 0.0, low_open=True),
+        takeoff_altitude_m=t.number("takeoff_altitude_m", 5.0, 0.0, low_open=True, high=100.0),
+        takeoff_timeout_s=t.number("takeoff_timeout_s", 30.0, 0.0, low_open=True),
+        hover_thrust=t.number("hover_thrust", 0.5, 0.0, low_open=True, high=0.9),
+        max_tilt_deg=t.number("max_tilt_deg", 35.0, 0.0, low_open=True, high=60.0),
+    )
+    t.close(tuple(sorted(t.used)))
+    return settings
+
+
+def _mission(t: _Table) -> MissionSettings:
+    estimator = t.text("estimator", None, ESTIMATOR_NAMES)
+    goal = t.numbers("goal_m", 3)
+    settings = MissionSettings(
+        uav_id=t.integer("uav_id", None, 1, 255),  # type: ignore[arg-type]
+        estimator=estimator,
+        station_behind_m=t.number("station_behind_m", None),
+        station_left_m=t.number("station_left_m", None),
+        station_height_m=t.number("station_height_m", None, 0.0, low_open=True),
+        goal_m=None if goal is None else (goal[0], goal[1], goal[2]),
+        goal_radius_m=t.number("goal_radius_m", 1.0, 0.0, low_open=True),
+        control_rate_hz=t.number("control_rate_hz", 50.0, 1.0, high=500.0),
+        status_rate_hz=t.number("status_rate_hz", 5.0, 0.1, high=50.0),
+    )
+    t.close(tuple(sorted(t.used)))
+    return settings
+
+
+def _vision(t: _Table) -> VisionSettings:
+    d = VisionSettings()
+    settings = VisionSettings(
+        width_px=t.integer("width_px", d.width_px, 16, 8192),
+        height_px=t.integer("height_px", d.height_px, 16, 8192),
+        hfov_deg=t.number("hfov_deg", d.hfov_deg, 1.0, high=170.0),
+        tilt_deg=t.number("tilt_deg", d.tilt_deg, 0.0, high=90.0),
+        pad_height_m=t.number("pad_height_m", d.pad_height_m, 0.0),
+        pixel_noise_px=t.number("pixel_noise_px", d.pixel_noise_px, 0.0),
+    )
+    t.close(tuple(sorted(t.used)))
+    return settings
+
+
+def _watchdog(t: _Table) -> WatchdogConfig:
+    d = WatchdogConfig()
+    settings = WatchdogConfig(
+        max_setpoint_age_s=t.number("max_setpoint_age_s", d.max_setpoint_age_s, 0.0, True),
+        max_frame_age_s=t.number("max_frame_age_s", d.max_frame_age_s, 0.0, True),
+        max_telemetry_age_s=t.number("max_telemetry_age_s", d.max_telemetry_age_s, 0.0, True),
+        hold_timeout_s=t.number("hold_timeout_s", d.hold_timeout_s, 0.0, True),
+        climb_thrust_margin=t.number("climb_thrust_margin", d.climb_thrust_margin, 0.0, high=0.3),
+    )
+    t.close(tuple(sorted(t.used)))
+    return settings
+
+
+def _camera(data: Any, path: str, errors: list[str]) -> CameraConfig | None:
+    if data is None:
+        return None
+    if not isinstance(data, Mapping):
+        errors.append(f"{path}: key 'camera': expected a table, got {data!r}")
+        return None
+    try:
+        return CameraConfig.from_table(data)
+    except CameraConfigError as exc:
+        errors.append(f"{path}: {exc}")
+    except TypeError as exc:
+        errors.append(f"{path}: key 'camera': {exc}")
+    return None
+
+
+def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path) -> ServiceConfig:
+    """Validate parsed TOML; raises ConfigError listing every problem, each naming its key."""
+    errors: list[str] = []
+    top = _Table(data, "", errors, source)
+    vehicle = _vehicle(top.table("vehicle"))
+    mission = _mission(top.table("mission"))
+    link_table = top.table("rover_link")
+    link = _link(link_table, config_dir)
+    if "sender_id" not in link_table.data and isinstance(
+        link.settings, UdpSettings | SerialSettings
+    ):
+        # A UAV signs its radio packets with its own id unless told otherwise.
+        link = replace(link, settings=replace(link.settings, sender_id=mission.uav_id))
+    vision = _vision(top.table("vision", required=False))
+    watchdog = _watchdog(top.table("watchdog", required=False))
+    top.used.add("camera")
+    camera = _camera(data.get("camera"), source, errors)
+    top.close(tuple(sorted(top.used)))
+    if mission.estimator in CAMERA_ESTIMATORS and "camera" not in data:
+        top.error("camera", f"a [camera] table: estimator {mission.estimator!r} needs a camera")
+    if errors:
+        raise ConfigError(errors)
+    return ServiceConfig(vehicle, mission, link, camera, vision, watchdog, source)
+
+
+def load_service_config(path: str | Path) -> ServiceConfig:
+    """Read and validate a config file; raises ConfigError naming the file and the keys."""
+    source = str(path)
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError([f"{source}: no such file"]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError([f"{source}: cannot read: {exc}"]) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([f"{source}: not valid TOML: {exc}"]) from None
+    return parse_service_config(data, source, Path(path).resolve().parent)

@@ -1,0 +1,272 @@
+"""The companion service against the emulated PX4 over loopback, with the real MAVSDK 4.
+
+Each test flies one failure path of the service end to end and checks the
+safe action on the vehicle itself (its PX4 mode, the setpoints it received),
+the one log line, the exit status and what systemd was told through a fake
+NOTIFY_SOCKET (a unix datagram socket in tmp_path, as systemd provides).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import socket
+import subprocess
+import sys
+import threading
+import tomllib
+from pathlib import Path
+
+import mavsdk
+import numpy as np
+import pytest
+
+from companion.offboard.mavsdk_link import MavsdkVehicleLink
+from companion.service.config import ConfigError, load_service_config, parse_service_config
+from companion.service.flight_service import EXIT_FAILED, EXIT_OK, FlightService, service_clock
+from emulator.fast_runner import pipeline_config
+from emulator.hil_runner import companion_tables, toml_text
+from emulator.mavlink_vehicle import EmulatedPx4
+from emulator.px4_modes import HOLD
+from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
+from emulator.scenario import VehicleSpec
+from emulator.scenario_loader import load_scenario
+from rover_link.systemd_health import ServiceHealth
+
+ROOT = Path(__file__).resolve().parents[1]
+KEY = "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff"
+HOVER = VehicleSpec().hover_thrust
+
+
+@pytest.fixture(scope="module", autouse=True)
+def quiet_mavsdk_logs():
+    mavsdk.log_subscribe(lambda level, message, file, line: True)
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def config_data(port: int, **watchdog) -> dict:
+    return {
+        "vehicle": {
+            "connection_url": f"udpin://127.0.0.1:{port}",
+            "system_id": 1,
+            "ready_timeout_s": 10.0,
+        },
+        "mission": {
+            "uav_id": 1,
+            "estimator": "truth",
+            "station_behind_m": 8.0,
+            "station_left_m": 0.0,
+            "station_height_m": 9.6,
+        },
+        "rover_link": {
+            "transport": "udp",
+            "bind": "127.0.0.1:0",
+            "peers": ["127.0.0.1:9"],
+            "key_hex": KEY,
+        },
+        "watchdog": watchdog,
+    }
+
+
+def vehicle_at(port: int, z: float, **kwargs) -> EmulatedPx4:
+    airframe = PointMassQuadrotor(
+        VehicleSpec(), QuadrotorState(np.array([0.0, 0.0, z]), np.zeros(3), yaw_rad=0.0)
+    )
+    return EmulatedPx4(1, port, airframe, **kwargs)
+
+
+async def fly(port: int, stop: asyncio.Event, **watchdog) -> tuple[FlightService, int]:
+    config = parse_service_config(config_data(port, **watchdog), "test.toml", Path("."))
+    clock = service_clock()
+    link = MavsdkVehicleLink(config.vehicle.connection_url, expected_system_id=1, clock=clock)
+    service = FlightService(config, link, rover=None, clock=clock)
+    try:
+        status = await asyncio.wait_for(service.run(stop), 40.0)
+    finally:
+        await link.close()
+    return service, status
+
+
+# ------------------------------------------------------------------ config
+
+
+def test_example_configs_validate_and_errors_name_every_bad_key(tmp_path):
+    config = load_service_config(ROOT / "deploy/etc/companion-emulator.toml")
+    assert config.camera is not None and config.camera.kind == "emulator-stream"
+    serial = (ROOT / "deploy/etc/companion-px4-serial.toml").read_text()
+    key = tmp_path / "link.key"
+    key.write_text(KEY)
+    path = tmp_path / "c.toml"
+    path.write_text(serial.replace('key_file = "link.key"', f'key_file = "{key}"'))
+    serial_config = load_service_config(path)
+    assert serial_config.vehicle.connection_url == "serial:///dev/ttyAMA0:921600"
+    assert serial_config.rover_link.settings.sender_id == 1  # signs as itself, not as the rover
+
+    data = config_data(14540)
+    data["vehicle"]["connection_url"] = "http://nope"
+    data["mission"]["estimator"] = "vision"  # needs a [camera]
+    data["watchdog"] = {"max_setpoint_age_s": -1.0, "typo_s": 1}
+    with pytest.raises(ConfigError) as err:
+        parse_service_config(data, "bad.toml", tmp_path)
+    text = "\n".join(err.value.errors)
+    for key_name in ("vehicle.connection_url", "watchdog.max_setpoint_age_s", "watchdog.typo_s"):
+        assert f"bad.toml: key '{key_name}'" in text
+    assert "key 'camera'" in text
+
+
+def test_check_config_exits_2_naming_the_key_and_0_when_good(tmp_path):
+    bad = tmp_path / "bad.toml"
+    data = config_data(14540)
+    data["mission"]["uav_id"] = 0
+    bad.write_text(toml_text(data))
+    run = [sys.executable, "-m", "companion", "check-config", "--config"]
+    result = subprocess.run([*run, str(bad)], capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2
+    assert "key 'mission.uav_id'" in result.stderr
+    good = subprocess.run(
+        [*run, str(ROOT / "deploy/etc/companion-emulator.toml")],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert good.returncode == 0, good.stderr
+
+
+def test_hil_companion_config_builds_the_pipeline_fast_mode_builds():
+    scenario = load_scenario(ROOT / "scenarios/paper-9a-two-uav-straight.toml")
+    for spec in scenario.uavs:
+        tables = companion_tables(spec, scenario, "truth", 14540, 47801, 47800, KEY, None)
+        data = tomllib.loads(toml_text(tables))
+        built = parse_service_config(data, "hil.toml", Path(".")).pipeline_config()
+        fast = pipeline_config(spec, scenario)
+        assert built.station == fast.station
+        assert built.controller == fast.controller
+        assert built.goal_m == fast.goal_m and built.automaton == fast.automaton
+
+
+# ------------------------------------------------------------------ flights
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(60)
+async def test_offboard_refused_leaves_the_vehicle_in_hold_and_exits_1(caplog):
+    port = free_port()
+    caplog.set_level(logging.INFO, logger="companion.service")
+    async with vehicle_at(port, 10.0, refuse_offboard=True) as vehicle:
+        _, status = await fly(port, asyncio.Event())
+        assert vehicle.mode == HOLD and vehicle.armed
+    assert status == EXIT_FAILED
+    assert "offboard refused, vehicle left in autopilot Hold" in caplog.text
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(60)
+async def test_arming_refused_on_the_ground_stays_disarmed_and_exits_1(caplog):
+    port = free_port()
+    caplog.set_level(logging.INFO, logger="companion.service")
+    async with vehicle_at(port, 0.0, refuse_arming=True) as vehicle:
+        _, status = await fly(port, asyncio.Event())
+        assert not vehicle.armed
+    assert status == EXIT_FAILED
+    assert "arming refused, staying disarmed on the ground" in caplog.text
+
+
+class StallingEstimator:
+    """The real truth estimator whose thread hangs after a few cycles (a stuck pipeline)."""
+
+    source = "truth"
+
+    def __init__(self, inner, healthy_cycles: int) -> None:
+        self.inner = inner
+        self.calls = 0
+        self.healthy_cycles = healthy_cycles
+        self.release = threading.Event()
+
+    def update(self, telemetry, frame, rover):
+        self.calls += 1
+        if self.calls > self.healthy_cycles:
+            self.release.wait(10.0)
+        return self.inner.update(telemetry, frame, rover)
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(60)
+async def test_stalled_pipeline_flies_hold_climb_starves_systemd_then_px4_hold(
+    tmp_path, monkeypatch, caplog
+):
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(tmp_path / "notify"))
+    notify.setblocking(False)
+    monkeypatch.setenv("NOTIFY_SOCKET", str(tmp_path / "notify"))
+    monkeypatch.setenv("WATCHDOG_USEC", "200000")
+    caplog.set_level(logging.INFO, logger="companion.service")
+    port = free_port()
+    stalled_thrusts: list[float] = []
+    messages: list[str] = []
+    try:
+        async with vehicle_at(port, 10.0) as vehicle:
+            config = parse_service_config(
+                config_data(port, hold_timeout_s=1.5), "test.toml", Path(".")
+            )
+            clock = service_clock()
+            link = MavsdkVehicleLink(
+                config.vehicle.connection_url, expected_system_id=1, clock=clock
+            )
+            service = FlightService(config, link, rover=None, health=ServiceHealth(), clock=clock)
+            stalling = StallingEstimator(service.pipeline.estimator, healthy_cycles=50)
+            service.pipeline.estimator = stalling
+            task = asyncio.create_task(service.run(asyncio.Event()))
+            try:
+                while not task.done():
+                    await asyncio.sleep(0.05)
+                    sp = vehicle._setpoint
+                    if stalling.calls > stalling.healthy_cycles and sp is not None:
+                        stalled_thrusts.append(sp.thrust)
+                    while True:
+                        try:
+                            messages.append(notify.recv(4096).decode())
+                        except BlockingIOError:
+                            break
+                status = await asyncio.wait_for(task, 30.0)
+            finally:
+                stalling.release.set()
+                await link.close()
+            assert vehicle.mode == HOLD
+    finally:
+        notify.close()
+    assert status == EXIT_FAILED
+    assert messages[0].startswith("READY=1")
+    assert messages[-1] == "STOPPING=1"
+    stall = next(i for i, m in enumerate(messages) if "hold_climb" in m)
+    assert any(m.startswith("WATCHDOG=1") for m in messages[:stall])
+    assert not any(m.startswith("WATCHDOG=1") for m in messages[stall:])
+    # Not the stale pipeline command: level at more than hover thrust, then PX4 Hold.
+    assert stalled_thrusts and stalled_thrusts[-1] == pytest.approx(HOVER + 0.04, abs=1e-4)
+    assert "pipeline stalled" in caplog.text and "handing the vehicle to PX4 Hold" in caplog.text
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(60)
+async def test_stop_request_leaves_offboard_into_px4_hold_and_exits_0(caplog):
+    port = free_port()
+    caplog.set_level(logging.INFO, logger="companion.service")
+    stop = asyncio.Event()
+    async with vehicle_at(port, 10.0) as vehicle:
+
+        async def stop_once_flying() -> None:
+            while vehicle.stats.setpoints < 100:
+                await asyncio.sleep(0.05)
+            stop.set()
+
+        stopper = asyncio.create_task(stop_once_flying())
+        service, status = await fly(port, stop)
+        await stopper
+        assert vehicle.mode == HOLD
+    assert status == EXIT_OK
+    assert service.setpoints_sent > 50
+    assert "airborne: handed to PX4 Hold" in caplog.text
