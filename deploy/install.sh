@@ -2,21 +2,24 @@
 # Install (or uninstall) coopland as systemd services on a Raspberry Pi-class computer.
 #
 #   sudo deploy/install.sh --role uav            # the companion, on each UAV
-#   sudo deploy/install.sh --role rover          # the rover daemon (+ can0 via networkd)
+#   sudo deploy/install.sh --role rover          # the rover daemon (+ can0 via systemd-networkd)
 #   sudo deploy/install.sh --uninstall           # remove everything it installed
 #
 # Options:
-#   --role uav|rover|both   which service(s) to enable (default: both installed, none enabled
-#                           unless a role is given)
+#   --role uav|rover|both   which service(s) to enable (without it: install, enable nothing)
 #   --root DIR              install into DIR instead of / (staging an image, tests); the venv
 #                           is not relocatable, so a staged venv only runs at DIR
 #   --no-enable             install the units but do not enable them
 #   --keep-config           with --uninstall: leave /etc/coopland in place
 #   --python PY             the Python 3.11 to build the venv with (default python3.11 or python3)
-#   --pip-args "ARGS"       extra arguments for pip (e.g. "--no-index --find-links wheels/")
+#   --pip-args "ARGS"       extra arguments for pip, e.g. "--no-index --find-links wheels/" for an
+#                           offline install from wheels fetched on another machine (the tests use
+#                           "--no-deps --no-index --no-build-isolation": only coopland itself)
 #
-# Safe to run twice: the user, venv and units are updated in place, and the configs in
-# /etc/coopland are never overwritten (new defaults land next to them as *.toml.example).
+# Safe to run twice: the user, venv and units are updated in place; the configs in
+# /etc/coopland (rover.toml, companion.toml, link.key) are never overwritten, the examples in
+# /etc/coopland/examples always are. Every directory it creates is listed in
+# /opt/coopland/installed-dirs, so --uninstall removes exactly what it added and nothing else.
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -41,7 +44,7 @@ while [ $# -gt 0 ]; do
         --keep-config) keep_config=1; shift ;;
         --python) python_bin="${2:?--python needs an interpreter}"; shift 2 ;;
         --pip-args) pip_args="${2-}"; shift 2 ;;
-        -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
         *) die "unknown option '$1' (see --help)" ;;
     esac
 done
@@ -49,20 +52,62 @@ case "$role" in ""|uav|rover|both) ;; *) die "--role must be uav, rover or both,
 [ -d "$root" ] || die "--root '$root' is not a directory"
 root="$(cd "$root" && pwd)"
 [ "$(id -u)" -eq 0 ] || die "must run as root (it creates a system user and installs units)"
+for tool in systemctl systemd-sysusers userdel groupdel; do
+    command -v "$tool" >/dev/null || die "'$tool' not found (apt install systemd passwd)"
+done
 
 prefix="$root/opt/coopland"
+manifest="$prefix/installed-dirs"
 etc_dir="$root/etc/coopland"
 unit_dir="$root/etc/systemd/system"
 network_dir="$root/etc/systemd/network"
 sysusers_dir="$root/usr/lib/sysusers.d"
 units=(coopland-companion.service coopland-rover.service)
 network_file=80-coopland-can0.network
+account_files=(passwd- group- shadow- gshadow- .pwd.lock)
+networkd_units=(systemd-networkd.service systemd-networkd.socket systemd-network-generator.service
+    systemd-networkd-wait-online.service)
 
 systemctl_root() {
     if [ "$root" = "/" ]; then systemctl "$@"; else systemctl --root="$root" "$@"; fi
 }
 
+# Directories this script created, recorded once each (deepest last) so uninstall can remove
+# them again, and only them: /etc/systemd/network may well have existed, empty, before us.
+pending_dirs=()
+make_dir() {
+    local dir="$1" missing=()
+    while [ ! -d "$dir" ]; do missing=("$dir" "${missing[@]}"); dir="$(dirname "$dir")"; done
+    [ ${#missing[@]} -eq 0 ] && return 0
+    install -d -m 0755 "${missing[@]}"
+    pending_dirs+=("${missing[@]}")
+}
+record_dirs() {
+    local dir
+    for dir in "${pending_dirs[@]}" "$@"; do
+        grep -qxF "$dir" "$manifest" 2>/dev/null || printf '%s\n' "$dir" >>"$manifest"
+    done
+    pending_dirs=()
+}
+# systemctl enable creates *.wants directories of its own: record the ones that are new.
+dirs_under() { find "$1" -type d 2>/dev/null | sort; }
+
+# The shadow tools and systemd-sysusers back up /etc/passwd etc. as passwd-, ... and lock with
+# .pwd.lock; a real system has those already, a fresh staging root does not: remove only the
+# ones a step created.
+without_new_backups() {
+    local file existed=()
+    for file in "${account_files[@]}"; do
+        if [ -e "$root/etc/$file" ]; then existed+=("$file"); fi
+    done
+    "$@"
+    for file in "${account_files[@]}"; do
+        case " ${existed[*]} " in *" $file "*) ;; *) rm -f "$root/etc/$file" ;; esac
+    done
+}
+
 uninstall_all() {
+    local unit dir ours=()
     for unit in "${units[@]}"; do
         if [ -e "$unit_dir/$unit" ]; then
             if [ "$root" = "/" ]; then systemctl stop "$unit" 2>/dev/null || true; fi
@@ -70,18 +115,29 @@ uninstall_all() {
             rm -f "$unit_dir/$unit"
         fi
     done
+    # Only the networkd units this script enabled (listed in installed-units), never others.
+    if [ -s "$prefix/installed-units" ]; then
+        mapfile -t ours <"$prefix/installed-units"
+        systemctl_root disable "${ours[@]}" >/dev/null 2>&1 || true
+    fi
     rm -f "$network_dir/$network_file" "$sysusers_dir/coopland.conf"
-    rm -rf "$prefix"
     if [ "$keep_config" -eq 0 ]; then rm -rf "$etc_dir"; fi
     rm -rf "$root/var/lib/coopland" "$root/var/log/coopland"
     if grep -q '^coopland:' "$root/etc/passwd" 2>/dev/null; then
-        userdel --root "$root" coopland
+        without_new_backups userdel --root "$root" coopland
     fi
     if grep -q '^coopland:' "$root/etc/group" 2>/dev/null; then
-        groupdel --root "$root" coopland
+        without_new_backups groupdel --root "$root" coopland
     fi
-    for dir in "$unit_dir" "$network_dir" "$sysusers_dir" "$root/opt"; do
-        rmdir --ignore-fail-on-non-empty "$dir" 2>/dev/null || true
+    local created=()
+    if [ -f "$manifest" ]; then mapfile -t created <"$manifest"; fi
+    rm -rf "$prefix"
+    # Deepest first; a directory someone else has since put files into stays.
+    for ((i = ${#created[@]} - 1; i >= 0; i--)); do
+        dir="${created[$i]}"
+        case "$dir" in "$root"/*) ;; *) continue ;; esac  # only ever inside the root
+        if [ "$keep_config" -eq 1 ] && [ "$dir" = "$etc_dir" ]; then continue; fi
+        rmdir "$dir" 2>/dev/null || true
     done
     if [ "$root" = "/" ]; then systemctl daemon-reload || true; fi
     say "uninstalled from $root"
@@ -99,17 +155,25 @@ fi
 "$python_bin" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' \
     || die "$python_bin is not Python 3.11"
 
+make_dir "$prefix"
+record_dirs
+
 say "user and group 'coopland'"
-install -d -m 0755 "$sysusers_dir" "$root/etc"
+make_dir "$sysusers_dir"
+make_dir "$root/etc"
+record_dirs
 install -m 0644 "$here/sysusers.d/coopland.conf" "$sysusers_dir/coopland.conf"
 if [ "$root" = "/" ]; then
     systemd-sysusers "$sysusers_dir/coopland.conf"
 else
-    systemd-sysusers --root="$root" "$sysusers_dir/coopland.conf"
+    without_new_backups systemd-sysusers --root="$root" "$sysusers_dir/coopland.conf"
 fi
 
+# By number: in a staged root the group exists only in $root/etc/group, not the host's.
+gid="$(awk -F: '$1 == "coopland" { print $3 }' "$root/etc/group")"
+[ -n "$gid" ] || die "systemd-sysusers did not create the group 'coopland' in $root/etc/group"
+
 say "virtual environment in $prefix/venv (pinned dependencies)"
-install -d -m 0755 "$prefix"
 if [ ! -x "$prefix/venv/bin/python" ]; then
     "$python_bin" -m venv "$prefix/venv"
 fi
@@ -117,22 +181,43 @@ fi
 "$prefix/venv/bin/python" -m pip install --quiet --disable-pip-version-check $pip_args \
     "$source_dir"
 install -m 0644 "$source_dir/README.md" "$prefix/README.md"
+if [ -f "$source_dir/docs/raspberry-pi.md" ]; then
+    install -m 0644 "$source_dir/docs/raspberry-pi.md" "$prefix/raspberry-pi.md"
+fi
 
-say "units, network file and configs"
-install -d -m 0755 "$unit_dir" "$network_dir" "$etc_dir"
+say "units, network file and configs in $root/etc"
+make_dir "$unit_dir"
+make_dir "$network_dir"
+make_dir "$etc_dir/examples"
+record_dirs
 for unit in "${units[@]}"; do
     install -m 0644 "$here/systemd/$unit" "$unit_dir/$unit"
 done
 install -m 0644 "$here/network/$network_file" "$network_dir/$network_file"
 for example in "$here"/etc/*.toml; do
     [ -e "$example" ] || continue
-    name="$(basename "$example")"
-    install -m 0644 "$example" "$etc_dir/$name.example"
-    if [ ! -e "$etc_dir/$name" ]; then
-        install -m 0640 -g coopland "$example" "$etc_dir/$name" 2>/dev/null \
-            || install -m 0640 "$example" "$etc_dir/$name"
+    install -m 0644 "$example" "$etc_dir/examples/$(basename "$example")"
+done
+# The live configs: made once from the field example, then the operator's to edit.
+for service in rover companion; do
+    default="$here/etc/$service-field.toml"
+    if [ ! -e "$default" ]; then
+        default="$(find "$here/etc" -maxdepth 1 -name "$service-*.toml" ! -name '*emulator*' \
+            | sort | head -n 1)"
+    fi
+    if [ -n "$default" ] && [ ! -e "$etc_dir/$service.toml" ]; then
+        install -m 0640 -g "$gid" "$default" "$etc_dir/$service.toml"
+        say "created $etc_dir/$service.toml from $(basename "$default"): edit it"
     fi
 done
+# The radio link's pre-shared key: made once here, then copied to every vehicle.
+if [ ! -e "$etc_dir/link.key" ]; then
+    (umask 0077 && "$python_bin" -c 'import secrets; print(secrets.token_hex(32))' \
+        >"$etc_dir/link.key")
+    chgrp "$gid" "$etc_dir/link.key"
+    chmod 0640 "$etc_dir/link.key"
+    say "created $etc_dir/link.key: copy this same file to /etc/coopland/ on every vehicle"
+fi
 
 if [ "$enable" -eq 1 ] && [ -n "$role" ]; then
     case "$role" in
@@ -140,12 +225,38 @@ if [ "$enable" -eq 1 ] && [ -n "$role" ]; then
         rover) selected=(coopland-rover.service) ;;
         both) selected=("${units[@]}") ;;
     esac
+    before="$(dirs_under "$unit_dir")"
     systemctl_root enable "${selected[@]}" >/dev/null
     say "enabled ${selected[*]}"
+    # can0 is brought up by systemd-networkd; Raspberry Pi OS runs NetworkManager instead,
+    # which leaves can0 alone, so networkd is enabled for can0 only, without its
+    # wait-online service (it would wait for links NetworkManager owns and stall the boot).
+    if [ "$role" != "uav" ] && [ -e "$root/usr/lib/systemd/system/systemd-networkd.service" ] \
+        && ! systemctl_root is-enabled --quiet systemd-networkd.service 2>/dev/null; then
+        was_enabled=()
+        for unit in "${networkd_units[@]}"; do
+            if systemctl_root is-enabled --quiet "$unit" 2>/dev/null; then was_enabled+=("$unit"); fi
+        done
+        systemctl_root enable systemd-networkd.service systemd-networkd.socket >/dev/null 2>&1
+        case " ${was_enabled[*]} " in
+            *" systemd-networkd-wait-online.service "*) ;;
+            *) systemctl_root disable systemd-networkd-wait-online.service >/dev/null 2>&1 || true ;;
+        esac
+        for unit in "${networkd_units[@]}"; do
+            case " ${was_enabled[*]} " in *" $unit "*) continue ;; esac
+            if systemctl_root is-enabled --quiet "$unit" 2>/dev/null; then
+                echo "$unit" >>"$prefix/installed-units"
+            fi
+        done
+        say "enabled systemd-networkd (for can0)"
+    fi
+    mapfile -t new_dirs < <(comm -13 <(printf '%s\n' "$before") <(dirs_under "$unit_dir"))
+    record_dirs "${new_dirs[@]}"
 fi
 if [ "$root" = "/" ]; then
     systemctl daemon-reload
-    say "edit /etc/coopland/*.toml, check with 'companion check-config --config ...', then"
-    say "'systemctl start ${units[0]}' (UAV) or '${units[1]}' (rover); logs: journalctl -u ..."
+    say "edit /etc/coopland/*.toml, check with 'rover-link check-config --config ...' or"
+    say "'companion check-config --config ...', then 'systemctl start ${units[0]}' (UAV)"
+    say "or '${units[1]}' (rover); logs: journalctl -u ${units[1]} -f"
 fi
 say "installed into $root"

@@ -1,18 +1,23 @@
-"""``python -m rover_link``: the rover daemon (SPEC §5.2)."""
+"""``python -m rover_link`` / ``rover-link``: the rover daemon and its config check (SPEC §5.2).
+
+``rover-link daemon --config FILE.toml`` is the systemd service;
+``rover-link check-config --config FILE.toml`` validates the file and exits
+(0 good, 2 bad, every problem named by key), which the unit runs as
+ExecStartPre so a bad edit is reported before anything opens.
+"""
 
 from __future__ import annotations
 
-import argparse
+import sys
+from collections.abc import Sequence
+
+from rover_link.daemon import main as daemon_main
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="rover-link", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("daemon", help="run the rover daemon (not in this build yet)")
-    args = parser.parse_args(argv)
-    if args.command == "daemon":
-        parser.exit(2, "rover-link: the daemon is not available in this build yet\n")
+def main(argv: Sequence[str] | None = None) -> int:
+    """The exit status; the console script passes it to ``sys.exit``."""
+    return daemon_main(sys.argv[1:] if argv is None else argv)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -7,6 +7,14 @@ arrived) and feeds the systemd watchdog. Three tasks on one loop; SIGTERM or
 SIGINT stops them, closes the link and the source, and returns 0 in bounded
 time. Exit status 2 for a config that does not validate, 1 when the link or
 the source cannot be opened or a task fails.
+
+Health, which alone feeds the watchdog: the link accepted the last broadcast,
+and each of the three loops came round within ``LOOP_STALL_S``. Every loop
+waits on the outside world with a timeout (``RECV_POLL_S``), so a loop that
+does not come round is stuck in a read that ignores its timeout, a wedged
+driver or a bug; systemd then restarts the daemon, and the UAVs, hearing no
+flag, hold. A rover state that is merely stale is no stall (the autopilot may
+be off): the flag says unsafe and STATUS says why, but the watchdog is fed.
 """
 
 from __future__ import annotations
@@ -18,24 +26,35 @@ import logging
 import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 
 from rover_link.codec import ROVER_SEQ_BITS, FrameAssembler, RoverLinkCodec, SequenceCounter
 from rover_link.coordinator import RoverCoordinator
-from rover_link.daemon_config import ConfigError, DaemonConfig, check_config, load_config
+from rover_link.daemon_config import (
+    ConfigError,
+    DaemonConfig,
+    RoverSettings,
+    check_config,
+    load_config,
+)
 from rover_link.messages import RoverState, UavStatus
 from rover_link.rover_sources import RoverSource, open_rover_source
-from rover_link.systemd_health import ServiceHealth
+from rover_link.systemd_health import LOG_LEVELS, ServiceHealth, configure_logging
 from rover_link.transports.base import Transport, TransportError, transport_class
 
 log = logging.getLogger("rover_link.daemon")
 
 RECV_POLL_S = 0.5
+LOOP_STALL_S = 4 * RECV_POLL_S
 SHUTDOWN_TIMEOUT_S = 3.0
+EXIT_BAD_CONFIG = 2
+EXIT_FAILED = 1
 
 __all__ = ["check_config", "main", "run_daemon"]
 
 Clock = Callable[[], float]
+SourceOpener = Callable[[RoverSettings, Clock], Awaitable[RoverSource]]
+LOOPS = ("hear-uavs", "follow-rover", "broadcast")
 
 
 class _Shell:
@@ -60,9 +79,21 @@ class _Shell:
         self.health = ServiceHealth()
         self._last_sent_rover: RoverState | None = None
         self._send_failing = False
+        now = asyncio.get_running_loop().time()
+        self._came_round_s = dict.fromkeys(LOOPS, now)
+        self._stalled: tuple[str, ...] = ()
+
+    def _came_round(self, name: str) -> None:
+        """A loop finished one turn (on the event loop's clock: liveness, not the caller's)."""
+        self._came_round_s[name] = asyncio.get_running_loop().time()
+
+    def stalled_loops(self) -> tuple[str, ...]:
+        now = asyncio.get_running_loop().time()
+        return tuple(n for n, t in self._came_round_s.items() if now - t > LOOP_STALL_S)
 
     async def hear_uavs(self) -> None:
         while True:
+            self._came_round("hear-uavs")
             try:
                 frame = await self.link.recv(RECV_POLL_S)
             except TransportError as exc:
@@ -79,6 +110,7 @@ class _Shell:
 
     async def follow_rover(self) -> None:
         while True:
+            self._came_round("follow-rover")
             state = await self.source.next_state(RECV_POLL_S)
             if state is not None:
                 self.coordinator.on_rover_state(state, self.clock())
@@ -88,6 +120,7 @@ class _Shell:
         period_s = 1.0 / self.config.rate_hz
         next_s = loop.time()
         while True:
+            self._came_round("broadcast")
             await self._broadcast_once()
             next_s += period_s
             delay = next_s - loop.time()
@@ -117,9 +150,20 @@ class _Shell:
             if self._send_failing:
                 log.info("link: broadcasting again")
             self._send_failing = False
+        stalled = self.stalled_loops()
+        if stalled != self._stalled:
+            if stalled:
+                log.error("stalled (watchdog no longer fed): %s", ", ".join(stalled))
+            else:
+                log.info("all loops running again")
+            self._stalled = stalled
         rover_note = "rover fresh" if rover is not None else "rover state stale"
         status = f"{'safe' if flag.safe else 'unsafe'}, cleared {flag.cleared_uav_id}, {rover_note}"
-        self.health.tick(not self._send_failing, status)
+        if self._send_failing:
+            status = f"link failing; {status}"
+        if stalled:
+            status = f"stalled: {', '.join(stalled)}; {status}"
+        self.health.tick(not self._send_failing and not stalled, status)
 
     def _log_events(self) -> None:
         for event in self.coordinator.drain_events():
@@ -127,9 +171,16 @@ class _Shell:
 
 
 async def run_daemon(
-    config: DaemonConfig, stop: asyncio.Event, clock: Clock = time.monotonic
+    config: DaemonConfig,
+    stop: asyncio.Event,
+    clock: Clock = time.monotonic,
+    open_source: SourceOpener = open_rover_source,
 ) -> None:
-    """Run until ``stop`` is set; every task ended and everything closed on return."""
+    """Run until ``stop`` is set; every task ended and everything closed on return.
+
+    ``open_source`` is where the rover's motion comes from; tests pass a source
+    of their own (one that stalls, say) through the same interface.
+    """
     coordinator = RoverCoordinator(
         config.landing,
         config.queue.uav_ids,
@@ -138,7 +189,7 @@ async def run_daemon(
     )
     link = await transport_class(config.link.transport).open(config.link.settings)
     try:
-        source = await open_rover_source(config.rover, clock)
+        source = await open_source(config.rover, clock)
     except BaseException:
         await link.close()
         raise
@@ -161,9 +212,19 @@ async def run_daemon(
         await asyncio.wait([stopper, *tasks], return_when=asyncio.FIRST_COMPLETED)
     finally:
         shell.health.stopping()
+        shell.health.close()
+        log.info("rover-link daemon: stopping")
         for task in [stopper, *tasks]:
             task.cancel()
-        results = await asyncio.gather(stopper, *tasks, return_exceptions=True)
+        # Bounded: a task that swallowed its cancellation must not hold up the exit.
+        _, stuck = await asyncio.wait([stopper, *tasks], timeout=SHUTDOWN_TIMEOUT_S)
+        for task in stuck:
+            log.error("task %s did not stop when cancelled", task.get_name())
+        results = [
+            t.exception() if not t.cancelled() and t.exception() else None
+            for t in [stopper, *tasks]
+            if t.done()
+        ]
         with contextlib.suppress(TransportError, OSError):
             await asyncio.wait_for(source.close(), SHUTDOWN_TIMEOUT_S)
         with contextlib.suppress(TransportError, OSError):
@@ -187,31 +248,71 @@ async def _serve(config: DaemonConfig) -> None:
     log.info("rover-link daemon: stopped")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``rover-link daemon --config FILE [--check] [--log-level LEVEL]``; returns exit status."""
-    parser = argparse.ArgumentParser(prog="rover-link daemon", description=__doc__.split("\n")[0])
-    parser.add_argument("--config", required=True, help="the daemon's TOML config")
-    parser.add_argument("--check", action="store_true", help="only validate the config")
-    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=args.log_level, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s"
-    )
+def _load(path: str) -> DaemonConfig | None:
+    """The validated config, or ``None`` after logging every problem (one line each)."""
     try:
-        config = load_config(args.config)
+        return load_config(path)
     except ConfigError as exc:
         for line in exc.errors:
-            print(line, file=sys.stderr)
-        return 2
-    if args.check:
-        print(f"{args.config}: ok")
-        return 0
+            log.error("%s", line)
+        return None
+
+
+def check_config_command(path: str) -> int:
+    """``check-config``: validate only (ExecStartPre); opens no link, no source, no socket."""
+    if _load(path) is None:
+        return EXIT_BAD_CONFIG
+    log.info("%s: ok", path)
+    return 0
+
+
+def daemon_command(path: str) -> int:
+    """``daemon``: validate, then serve until SIGTERM/SIGINT; the exit status for systemd."""
+    config = _load(path)
+    if config is None:
+        return EXIT_BAD_CONFIG
     try:
         asyncio.run(_serve(config))
     except (TransportError, OSError, ValueError) as exc:
         log.error("rover-link daemon: %s", exc)
-        return 1
+        return EXIT_FAILED
+    except Exception:
+        log.exception("rover-link daemon: failed")
+        return EXIT_FAILED
     return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rover-link", description="coopland rover daemon (SPEC §5.2)"
+    )
+    parser.add_argument(
+        "--log-level", default="INFO", choices=LOG_LEVELS, help="least severe level logged"
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, text in (
+        ("daemon", "run the rover daemon (the systemd service)"),
+        ("check-config", "validate a config file and exit: 0 good, 2 bad"),
+    ):
+        command = sub.add_parser(name, help=text, description=text)
+        command.add_argument("--config", required=True, help="the daemon's TOML config")
+        command.add_argument(
+            "--log-level", default=argparse.SUPPRESS, choices=LOG_LEVELS, help=argparse.SUPPRESS
+        )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``rover-link {daemon,check-config} --config FILE``; returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: 2 for bad usage, 0 for --help
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_CONFIG
+    configure_logging(args.log_level)
+    if args.command == "check-config":
+        return check_config_command(args.config)
+    return daemon_command(args.config)
 
 
 if __name__ == "__main__":

@@ -390,6 +390,7 @@ def parse_config(data: Mapping[str, Any], source: str, config_dir: Path) -> Daem
         and rover.udp_state is not None
         and isinstance(link.settings, UdpSettings)
         and rover.udp_state.link.bind == link.settings.bind
+        and link.settings.bind[1] != 0  # port 0: the kernel picks two different ports
     ):
         top.error("rover.bind", "an address other than link.bind", f"{link.settings.bind}")
     if errors:

@@ -1,0 +1,239 @@
+"""The rover daemon as systemd runs it: config check, exit codes, READY and a health-fed watchdog.
+
+systemd is played by a unix datagram socket in tmp_path given as NOTIFY_SOCKET,
+exactly what sd_notify writes to; every network socket is on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from rover_link import daemon
+from rover_link.daemon_config import RoverSettings, load_config
+from rover_link.messages import RoverState
+from rover_link.rover_sources import RoverSource
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted((REPO / "deploy" / "etc").glob("rover-*.toml"))
+KEY_HEX = "ab" * 32
+
+
+def _run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rover_link", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+        check=False,
+    )
+
+
+@contextlib.contextmanager
+def notify_socket(tmp_path: Path) -> Iterator[socket.socket]:
+    """A fake systemd notify socket; a short path because AF_UNIX paths end at 108 bytes."""
+    path = tmp_path / "notify"
+    if len(str(path)) > 100:
+        pytest.skip("tmp_path too long for an AF_UNIX socket path")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    try:
+        sock.bind(str(path))
+        sock.setblocking(False)
+        yield sock
+    finally:
+        sock.close()
+
+
+def _drain(sock: socket.socket) -> list[str]:
+    messages = []
+    while True:
+        try:
+            messages.append(sock.recv(4096).decode())
+        except BlockingIOError:
+            return messages
+
+
+def _emulator_config(tmp_path: Path, peer_port: int) -> Path:
+    """The shipped emulator example, moved onto ports the kernel picks (no clash with others)."""
+    text = (REPO / "deploy" / "etc" / "rover-emulator.toml").read_text()
+    text = text.replace('"127.0.0.1:47900"', '"127.0.0.1:0"')
+    text = text.replace('"127.0.0.1:47800"', '"127.0.0.1:0"')
+    text = text.replace('["127.0.0.1:47801", "127.0.0.1:47802"]', f'["127.0.0.1:{peer_port}"]')
+    path = tmp_path / "rover.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("example", EXAMPLES, ids=[p.name for p in EXAMPLES])
+def test_shipped_rover_configs_pass_check_config(tmp_path: Path, example: Path) -> None:
+    config = tmp_path / example.name
+    config.write_text(example.read_text())
+    (tmp_path / "link.key").write_text(KEY_HEX + "\n")  # what install.sh creates next to it
+    result = _run_cli("check-config", "--config", str(config))
+    assert result.returncode == 0, result.stderr
+    assert f"{config}: ok" in result.stderr
+
+
+def test_shipped_examples_cover_field_can_and_emulator() -> None:
+    assert {p.name for p in EXAMPLES} >= {
+        "rover-field.toml",
+        "rover-can.toml",
+        "rover-emulator.toml",
+    }
+
+
+@pytest.mark.parametrize("command", ["daemon", "check-config"])
+def test_bad_config_exits_2_naming_the_key(tmp_path: Path, command: str) -> None:
+    config = _emulator_config(tmp_path, 9)
+    config.write_text(config.read_text().replace("rate_hz = 10", 'rate_hz = "fast"'))
+    with notify_socket(tmp_path) as sock:
+        env = {**os.environ, "NOTIFY_SOCKET": str(tmp_path / "notify")}
+        result = _run_cli(command, "--config", str(config), env=env)
+        assert result.returncode == 2
+        assert f"{config}: key 'broadcast.rate_hz': expected a finite number" in result.stderr
+        assert not any("READY=1" in m for m in _drain(sock)), "a bad config must never be READY"
+
+
+def test_missing_config_file_exits_2() -> None:
+    result = _run_cli("daemon", "--config", "/nonexistent/rover.toml")
+    assert result.returncode == 2
+    assert "/nonexistent/rover.toml: no such file" in result.stderr
+
+
+def test_log_lines_carry_journald_priorities_under_systemd(tmp_path: Path) -> None:
+    config = _emulator_config(tmp_path, 9)
+    config.write_text(config.read_text().replace("uav_ids = [1, 2]", "uav_ids = [1, 1]"))
+    env = {**os.environ, "JOURNAL_STREAM": "8:1234"}
+    result = _run_cli("check-config", "--config", str(config), env=env)
+    assert result.returncode == 2
+    lines = result.stderr.splitlines()
+    assert lines and all(line.startswith("<3>rover_link.daemon: ") for line in lines)
+    assert "key 'queue.uav_ids'" in lines[0]
+
+
+def test_daemon_reports_ready_feeds_watchdog_and_broadcasts(tmp_path: Path) -> None:
+    with (
+        notify_socket(tmp_path) as notify,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as uav,
+    ):
+        uav.bind(("127.0.0.1", 0))
+        uav.settimeout(10.0)
+        config = _emulator_config(tmp_path, uav.getsockname()[1])
+        env = {
+            **os.environ,
+            "NOTIFY_SOCKET": str(tmp_path / "notify"),
+            "WATCHDOG_USEC": "400000",  # WatchdogSec=0.4s: fed every 0.2 s
+        }
+        process = subprocess.Popen(
+            [sys.executable, "-m", "rover_link", "daemon", "--config", str(config)],
+            env=env,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            packet, _ = uav.recvfrom(2048)  # the flag reaches a UAV on loopback
+            assert packet
+            messages: list[str] = []
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:
+                messages += _drain(notify)
+                if sum(m == "WATCHDOG=1" for m in messages) >= 3:
+                    break
+                time.sleep(0.05)
+            assert messages[0].startswith("READY=1\nSTATUS=broadcasting over udp")
+            assert sum(m == "WATCHDOG=1" for m in messages) >= 3
+            assert any(m.startswith("STATUS=unsafe") and "rover state stale" in m for m in messages)
+            process.send_signal(signal.SIGTERM)
+            assert process.wait(timeout=10) == 0
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait(timeout=10)
+            stderr = process.stderr.read() if process.stderr else ""
+            if process.stderr:
+                process.stderr.close()
+        assert "STOPPING=1" in _drain(notify)
+        assert "rover-link daemon: stopped" in stderr
+
+
+class StallingSource(RoverSource):
+    """A rover source whose read hangs, ignoring its timeout, while ``stalled`` is set."""
+
+    def __init__(self) -> None:
+        self.stalled = asyncio.Event()
+        self.released = asyncio.Event()
+        self.closed = False
+
+    async def next_state(self, timeout_s: float) -> RoverState | None:
+        if self.stalled.is_set():
+            await self.released.wait()  # a wedged driver: no timeout honoured
+            self.stalled.clear()
+            self.released.clear()
+        await asyncio.sleep(min(timeout_s, 0.05))
+        return None
+
+    async def close(self) -> None:
+        self.closed = True
+
+
+@pytest.mark.asyncio
+async def test_a_stalled_loop_stops_the_watchdog_pings_until_it_recovers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(daemon, "LOOP_STALL_S", 1.0)
+    with notify_socket(tmp_path) as notify, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as uav:
+        uav.bind(("127.0.0.1", 0))
+        monkeypatch.setenv("NOTIFY_SOCKET", str(tmp_path / "notify"))
+        monkeypatch.setenv("WATCHDOG_USEC", "200000")  # fed every 0.1 s while healthy
+        config = load_config(_emulator_config(tmp_path, uav.getsockname()[1]))
+        source = StallingSource()
+
+        async def open_source(settings: RoverSettings, clock: object) -> RoverSource:
+            return source
+
+        loop = asyncio.get_running_loop()
+        received: list[tuple[float, str]] = []
+
+        async def collect(duration_s: float) -> list[tuple[float, str]]:
+            start = len(received)
+            end = loop.time() + duration_s
+            while loop.time() < end:
+                received.extend((loop.time(), m) for m in _drain(notify))
+                await asyncio.sleep(0.02)
+            return received[start:]
+
+        def pings(messages: list[tuple[float, str]]) -> int:
+            return sum(m == "WATCHDOG=1" for _, m in messages)
+
+        stop = asyncio.Event()
+        runner = asyncio.create_task(daemon.run_daemon(config, stop, open_source=open_source))
+        try:
+            healthy = await collect(1.5)
+            assert healthy[0][1].startswith("READY=1")
+            assert pings(healthy) >= 5
+
+            source.stalled.set()
+            await collect(daemon.LOOP_STALL_S + 0.5)  # the stall is noticed within LOOP_STALL_S
+            starved = await collect(1.5)
+            assert pings(starved) == 0, "a stalled loop must not feed the watchdog"
+            assert any("stalled: follow-rover" in m for _, m in received)
+
+            source.released.set()
+            recovered = await collect(1.0)
+            assert pings(recovered) >= 3, "pings resume once every loop comes round again"
+        finally:
+            stop.set()
+            await asyncio.wait_for(runner, 10.0)
+        assert source.closed
+        assert any(m == "STOPPING=1" for _, m in await collect(0.1))
