@@ -26,6 +26,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--log", dest="log_out", help="record the run to this MCAP file")
     run.add_argument("--estimator", choices=ESTIMATORS, help="override the scenario's estimator")
     run.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    from emulator.campaign.command import add_parser as add_campaign_parser
+
+    add_campaign_parser(sub)
     return parser
 
 
@@ -36,8 +39,9 @@ def _run(args: argparse.Namespace) -> int:
         print(f"emulator: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.mode == "hil":
-        print("emulator: --mode hil is not available in this build yet", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        from emulator.hil_cli import run_hil_command
+
+        return run_hil_command(scenario, args)
     if args.log_out:
         print("emulator: --log is not available in this build yet", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -69,6 +73,10 @@ def main(argv: list[str] | None = None) -> None:
     args = _parser().parse_args(argv)
     if args.command == "run":
         raise SystemExit(_run(args))
+    if args.command == "campaign":
+        from emulator.campaign.command import main as campaign_main
+
+        raise SystemExit(campaign_main(args))
 
 
 if __name__ == "__main__":
