@@ -9,6 +9,7 @@ and where the setpoint goes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Protocol
 
@@ -32,6 +33,8 @@ from companion.messages import (
     VehicleTelemetry,
 )
 
+GOAL_DESCENT_M = 5.0  # horizontal distance from the goal at which the descent to it starts
+
 
 class TargetEstimator(Protocol):
     """Anything that turns a cycle's sensing into a target estimate (or None: no target)."""
@@ -50,7 +53,10 @@ class PipelineConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     automaton: AutomatonConfig = field(default_factory=AutomatonConfig)
     goal_m: Vec3 | None = None
-    takeoff_climb_m: float = 3.0
+    # Leaving the pad, climb this far above the stations before heading for the goal:
+    # the others wait at their stations, and a straight line from the pad to a goal
+    # at station height would cut through them (1.5 m from one, paper Fig. 10a).
+    transit_above_station_m: float = 4.0
     vision: VisionEstimatorConfig = field(default_factory=VisionEstimatorConfig)
 
 
@@ -100,15 +106,27 @@ class LandingPipeline:
         self._abort_hold_m: np.ndarray | None = None
 
     @property
+    def takeoff_climb_m(self) -> float:
+        """From the pad straight up to the transit height (above the stations)."""
+        return self.config.station.height_m + self.config.transit_above_station_m
+
+    @property
     def mode(self) -> FlightMode:
         return self.automaton.mode
 
-    def _waypoint(self) -> np.ndarray:
+    def _waypoint(self, telemetry: VehicleTelemetry) -> np.ndarray:
         if self.mode is FlightMode.TAKEOFF:
             assert self._takeoff_from_m is not None
-            return self._takeoff_from_m + np.array([0.0, 0.0, self.config.takeoff_climb_m])
-        assert self.config.goal_m is not None
-        return np.array(self.config.goal_m, dtype=float)
+            return self._takeoff_from_m + np.array([0.0, 0.0, self.takeoff_climb_m])
+        assert self.config.goal_m is not None and self._takeoff_from_m is not None
+        goal = np.array(self.config.goal_m, dtype=float)
+        # Cruise at the transit height and come down only near the goal, so the way
+        # out stays above the stations the others wait at.
+        transit_z = float(self._takeoff_from_m[2]) + self.takeoff_climb_m
+        far = math.hypot(*(goal[:2] - np.asarray(telemetry.position_m[:2]))) > GOAL_DESCENT_M
+        if far and goal[2] < transit_z:
+            goal[2] = transit_z
+        return goal
 
     def _advance(
         self, telemetry: VehicleTelemetry, flag: LandingFlag | None, estimate: TargetEstimate | None
@@ -128,7 +146,7 @@ class LandingPipeline:
                 self._abort_hold_m = np.array([x, y, max(z, safe_z)])
         if self.mode is FlightMode.TAKEOFF:
             climbed = telemetry.position_m[2] - self._takeoff_from_m[2]  # type: ignore[index]
-            if climbed >= self.config.takeoff_climb_m - 0.3:
+            if climbed >= self.takeoff_climb_m - 0.3:
                 reached = self.automaton.reach_goal(telemetry.t_s)
                 if reached is not None:
                     transitions.append(reached)
@@ -143,7 +161,7 @@ class LandingPipeline:
         command: ControlCommand | None = None
         setpoint: AttitudeSetpoint | None = None
         if mode in (FlightMode.TAKEOFF, FlightMode.GOAL):
-            target = waypoint_estimate(telemetry, self._waypoint())
+            target = waypoint_estimate(telemetry, self._waypoint(telemetry))
             command, setpoint = self.controller.step(mode, telemetry, target)
         elif mode is FlightMode.ABORTED:
             assert self._abort_hold_m is not None

@@ -1,10 +1,12 @@
 """Fast mode: the whole cooperative landing in one process on the simulated clock.
 
-The emulator owns the world (rover motion, airframes, wind, contact and
-scoring); the companion's real objects (controller, automaton) and the
-rover's real landing policy and queue run in the loop unchanged. The run is
-a pure function of the scenario and its seed: no wall clock, no global
-random state.
+The emulator owns the world (rover motion, airframes, wind, cameras, contact
+and scoring); the companion's real objects (estimator, automaton, controller)
+and the rover daemon's real schedule (``RoverCoordinator``) run in the loop
+unchanged, and talk through the DBC message set on a python-can virtual bus
+(``fast_link``) — the same bytes a CAN-linked rover and UAV exchange. The run
+is a pure function of the scenario and its seed: no wall clock, no threads,
+no global random state.
 """
 
 from __future__ import annotations
@@ -32,14 +34,15 @@ from companion.messages import (
 )
 from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
 from emulator.camera_renderer import CameraRenderer
+from emulator.fast_link import FastRoverLink
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
 from emulator.result import RunResult, UavResult
 from emulator.rover_motion import RoverMotion
-from emulator.scenario import Scenario, UavSpec
+from emulator.scenario import LandingPolicySpec, Scenario, UavSpec
 from emulator.touchdown import Contact, ContactKind, detect_contact
 from emulator.wind import WindField
-from rover_link.landing_policy import LandingSafetyPolicy, SafetyThresholds
-from rover_link.landing_queue import LandingQueue
+from rover_link.landing_policy import SafetyThresholds
+from rover_link.messages import UavPhase
 
 SUPPORTED_ESTIMATORS = ("truth", "vision", "cooperative")
 CAMERA_ESTIMATORS = ("vision", "cooperative")
@@ -144,6 +147,18 @@ class EmulatedUav:
         return frame
 
 
+def safety_thresholds(landing: LandingPolicySpec) -> SafetyThresholds:
+    """The rover's landing policy as the scenario's ``[landing]`` table gives it."""
+    return SafetyThresholds(
+        policy=landing.policy,
+        max_yaw_rate_dps=landing.max_yaw_rate_dps,
+        max_accel_mps2=landing.max_accel_mps2,
+        settle_s=landing.settle_s,
+        headings_deg=landing.headings_deg,
+        heading_tolerance_deg=landing.heading_tolerance_deg,
+    )
+
+
 def pipeline_config(spec: UavSpec, scenario: Scenario) -> PipelineConfig:
     """The companion configuration an integrator would write for this airframe and station."""
     vehicle = scenario.vehicle
@@ -196,39 +211,30 @@ class FastRun:
         self.winds = [
             WindField(scenario.disturbance, np.random.default_rng(seed)) for seed in seeds
         ]
-        landing = scenario.landing
-        self.policy = LandingSafetyPolicy(
-            SafetyThresholds(
-                policy=landing.policy,
-                max_yaw_rate_dps=landing.max_yaw_rate_dps,
-                max_accel_mps2=landing.max_accel_mps2,
-                settle_s=landing.settle_s,
-                headings_deg=landing.headings_deg,
-                heading_tolerance_deg=landing.heading_tolerance_deg,
-            )
+        self.link = FastRoverLink(
+            safety_thresholds(scenario.landing), [u.spec.id for u in self.uavs]
         )
-        self.queue = LandingQueue([u.spec.id for u in self.uavs])
         self.trace = RunTrace(uavs={u.spec.id: u.trace for u in self.uavs})
         self.min_separation_m = math.inf
-        self.flag_seq = 0
+        self.landed_order: list[int] = []  # the referee's: the order of good touchdowns
 
     def _landing_flag(self, rover: RoverState) -> LandingFlag:
-        self.flag_seq += 1
-        return LandingFlag(
-            t_s=rover.t_s,
-            safe=self.policy.update(rover),
-            cleared_uav_id=self.queue.cleared,
-            queue=self.queue.order,
-            seq=self.flag_seq,
-        )
+        """The rover's cycle: its coordinator decides, the flag goes out on the bus."""
+        return self.link.broadcast(rover)
 
     def _control(self, uav: EmulatedUav, rover: RoverState, flag: LandingFlag) -> None:
+        """One companion cycle on what this UAV heard (``flag`` is the rover's, for the trace)."""
         telemetry = uav.telemetry(rover.t_s)
         frame = uav.take_frame()
+        heard_flag, heard_rover = self.link.hear(uav.spec.id, rover.t_s)
         inputs = CycleInputs(
-            telemetry=telemetry, flag=flag, frame=frame, rover=self._rover_heard(uav, rover)
+            telemetry=telemetry,
+            flag=heard_flag,
+            frame=frame,
+            rover=self._rover_known(uav, rover, heard_rover),
         )
         out = uav.pipeline.step(inputs)
+        self.link.report_mode(uav.spec.id, out.mode, out.estimate, rover.t_s)
         if out.detection is not None and out.detection.found:
             uav.frames_detected += 1
         for transition in out.transitions:
@@ -243,11 +249,20 @@ class FastRun:
         tr.rel_velocity_mps.append(truth.rel_velocity_mps)
         tr.mode.append(out.mode.value)
 
-    def _rover_heard(self, uav: EmulatedUav, rover: RoverState) -> RoverState | None:
-        """What this UAV's companion knows of the rover besides its camera."""
-        if uav.estimator == "vision":
-            return None
-        return rover
+    @staticmethod
+    def _rover_known(
+        uav: EmulatedUav, truth: RoverState, heard: RoverState | None
+    ) -> RoverState | None:
+        """What this UAV's estimator is given of the rover besides its camera.
+
+        truth: the ground truth (a debugging aid); cooperative: what the link
+        carried (DBC-quantised, None once stale); vision: nothing.
+        """
+        if uav.estimator == "truth":
+            return truth
+        if uav.estimator == "cooperative":
+            return heard
+        return None
 
     def _on_transition(self, uav: EmulatedUav, transition: ModeTransition) -> None:
         uav.trace.transitions.append(transition)
@@ -255,13 +270,10 @@ class FastRun:
             uav.result.aborts += 1
         if transition.to_mode is FlightMode.TAKEOFF:
             uav.on_pad = False
-        if transition.to_mode is FlightMode.GOAL:
-            self.queue.release(uav.spec.id)
         if transition.to_mode is FlightMode.ABORTED:
-            uav.finished = True
+            uav.finished = True  # it reports ABORTED this cycle: the rover moves it back
             uav.result.outcome = "aborted"
             uav.result.reason = f"landing aborted: {transition.reason}"
-            self.queue.release(uav.spec.id)
 
     def _physics(self, uav: EmulatedUav, wind_index: int, rover: RoverState, dt: float) -> None:
         if uav.finished:
@@ -307,19 +319,19 @@ class FastRun:
                     ContactKind.HIT_ROVER: "hit the rover outside the pad",
                     ContactKind.OFF_PAD: "touched the ground off the pad",
                 }.get(contact.kind, "")
-        if contact.kind in (ContactKind.LANDED, ContactKind.HARD_LANDING):
+        if contact.kind is ContactKind.LANDED:
+            # The companion sees "landed" in its telemetry and reports LANDED; a UAV
+            # without a goal then holds the pad for good, as it would on a real rover.
             uav.on_pad = True
             uav.pad_offset_m = contact.offset_m
-            self.queue.landed(uav.spec.id)
-            if uav.spec.goal_m is None or contact.kind is ContactKind.HARD_LANDING:
-                uav.finished = contact.kind is ContactKind.HARD_LANDING
-                if uav.spec.goal_m is None:
-                    self.queue.release(uav.spec.id)
-            if contact.kind is ContactKind.HARD_LANDING:
-                self.queue.release(uav.spec.id)
+            if uav.spec.id not in self.landed_order:
+                self.landed_order.append(uav.spec.id)
         else:
+            # A failed touchdown ends this UAV's run. Scoring the others needs the
+            # pad free, so it leaves the schedule (reported as DONE) — a simplification:
+            # a UAV wrecked on a real pad would block it.
             uav.finished = True
-            self.queue.release(uav.spec.id)
+            self.link.report(uav.spec.id, UavPhase.DONE, contact.t_s)
 
     def _update_separation(self) -> None:
         airborne = [u for u in self.uavs if u.airborne]
@@ -339,6 +351,12 @@ class FastRun:
         return True
 
     def run(self) -> tuple[RunResult, RunTrace]:
+        try:
+            return self._run()
+        finally:
+            self.link.close()
+
+    def _run(self) -> tuple[RunResult, RunTrace]:
         wall_start = time.perf_counter()
         sim = self.scenario.sim
         dt = sim.physics_dt_s
@@ -379,7 +397,7 @@ class FastRun:
             sim_time_s=round(t_s, 6),
             wall_time_s=time.perf_counter() - wall_start,
             uavs=[u.result for u in self.uavs],
-            landing_order=list(self.queue.landed_order),
+            landing_order=list(self.landed_order),
             min_separation_m=None if len(self.uavs) < 2 else self.min_separation_m,
         )
         return result, self.trace

@@ -12,8 +12,11 @@ Rules, each for a reason:
   it moves cannot promise it moves straight. After such a gap the policy
   starts over, so the motion must settle again before the flag comes back.
 * one UAV is cleared at a time, the head of the LandingQueue.
-* the cleared UAV that reports LANDED holds the pad until it reports
-  TAKING_OFF or DONE; then the next is cleared. A UAV that reports LANDED
+* the cleared UAV that reports LANDED holds the pad until it reports DONE —
+  it has taken off *and* flown clear of the pad (the UAV judges that: it knows
+  where it is and where the pad is); only then is the next cleared. Clearing
+  the next one at TAKING_OFF would send it down through the climb-out of the
+  one leaving (measured: 1.7 m separation on the paper's Fig. 10a). A UAV that reports LANDED
   without being cleared is on the pad all the same, so it is moved to the
   front: nobody is cleared onto an occupied pad.
 * the cleared UAV goes to the back of the queue if it reports ABORTED, or if
@@ -97,7 +100,7 @@ class RoverCoordinator:
             else:
                 self.queue.move_to_front(uav)
                 self._event(now_s, uav, "landed without clearance: holds the pad")
-        elif phase in (UavPhase.TAKING_OFF, UavPhase.DONE) and uav in self._on_pad:
+        elif phase is UavPhase.DONE and uav in self._on_pad:
             self._on_pad.discard(uav)
             self.queue.release(uav)
             self._event(now_s, uav, "left the pad")

@@ -53,6 +53,8 @@ def test_one_uav_is_cleared_at_a_time_and_the_queue_advances_after_it_leaves_the
     flag = run.step(5.0, reports=[(1, UavPhase.LANDED), (2, UavPhase.WAITING)])
     assert flag.cleared_uav_id == 1  # repeated reports change nothing
     flag = run.report(1, UavPhase.TAKING_OFF)
+    assert flag.cleared_uav_id == 1  # climbing out above the pad: still its airspace
+    flag = run.report(1, UavPhase.DONE)
     assert (flag.cleared_uav_id, flag.queue) == (2, (2,))
     assert run.c.queue.landed_order == [1]
 
