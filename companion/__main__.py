@@ -19,6 +19,13 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
     check = sub.add_parser("check-config", help="validate a service config; exit 2 if bad")
     check.add_argument("--config", required=True, help="the service's TOML config")
+    from companion.flight_log.replay import add_replay_arguments
+
+    replay = sub.add_parser(
+        "replay",
+        help="feed a flight log's inputs through the pipeline; exit 0 identical, 1 not, 2 bad log",
+    )
+    add_replay_arguments(replay)
     return parser
 
 
@@ -41,6 +48,10 @@ def main(argv: list[str] | None = None) -> None:
         from companion.service.main import check_config
 
         raise SystemExit(check_config(args.config))
+    elif args.command == "replay":
+        from companion.flight_log.replay import run_replay
+
+        raise SystemExit(run_replay(args))
 
 
 if __name__ == "__main__":

@@ -15,6 +15,33 @@ from emulator.scenario_loader import ESTIMATORS, ScenarioError, load_scenario
 EXIT_LANDED, EXIT_NOT_LANDED, EXIT_BAD_INPUT = 0, 1, 2
 
 
+DEFAULT_LOG_FRAME_RATE_HZ = 5.0
+
+
+def _frame_rate(text: str) -> float | None:
+    """``--log-frame-rate``: "all" (None: every frame, lossless) or a rate ≥ 0 in Hz."""
+    if text == "all":
+        return None
+    try:
+        rate = float(text)
+    except ValueError:
+        rate = -1.0
+    if not rate >= 0.0:
+        raise argparse.ArgumentTypeError(f"expected 'all' or a rate in Hz >= 0, got {text!r}")
+    return rate
+
+
+def _size_mb(text: str) -> float:
+    """``--log-max-mb``: a size > 0 in MB (10^6 bytes)."""
+    try:
+        size = float(text)
+    except ValueError:
+        size = -1.0
+    if not size > 0.0:
+        raise argparse.ArgumentTypeError(f"expected a size in MB > 0, got {text!r}")
+    return size
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="emulator", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -24,6 +51,21 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--json", dest="json_out", help="write the result JSON here")
     run.add_argument("--plot", dest="plot_out", help="write the tracks/errors figure here (PNG)")
     run.add_argument("--log", dest="log_out", help="record the run to this MCAP file")
+    run.add_argument(
+        "--log-frame-rate",
+        type=_frame_rate,
+        default=DEFAULT_LOG_FRAME_RATE_HZ,
+        metavar="HZ|all",
+        help=f"camera frames kept in the log: HZ per second as JPEG (default "
+        f"{DEFAULT_LOG_FRAME_RATE_HZ:g}; replay feeds the logged detections), or 'all' as PNG "
+        "(large; replay runs the detector on them)",
+    )
+    run.add_argument(
+        "--log-max-mb",
+        type=_size_mb,
+        metavar="MB",
+        help="rotate the log to OUT_000.mcap, OUT_001.mcap … at this size (replayed as one log)",
+    )
     run.add_argument("--estimator", choices=ESTIMATORS, help="override the scenario's estimator")
     run.add_argument("--quiet", action="store_true", help="print nothing but errors")
     from emulator.campaign.command import add_parser as add_campaign_parser
@@ -42,13 +84,22 @@ def _run(args: argparse.Namespace) -> int:
         from emulator.hil_cli import run_hil_command
 
         return run_hil_command(scenario, args)
-    if args.log_out:
-        print("emulator: --log is not available in this build yet", file=sys.stderr)
-        return EXIT_BAD_INPUT
     from emulator.fast_runner import EstimatorUnavailableError, run_fast
 
+    log_files: list[Path] = []
     try:
-        result, trace = run_fast(scenario, args.estimator)
+        if args.log_out:
+            from emulator.recorded_run import run_fast_recorded
+
+            result, trace, log_files = run_fast_recorded(
+                scenario,
+                args.log_out,
+                args.estimator,
+                frame_rate_hz=args.log_frame_rate,
+                max_bytes=None if args.log_max_mb is None else max(1, round(args.log_max_mb * 1e6)),
+            )
+        else:
+            result, trace = run_fast(scenario, args.estimator)
     except EstimatorUnavailableError as exc:
         print(f"emulator: {args.scenario}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -66,6 +117,12 @@ def _run(args: argparse.Namespace) -> int:
             print(f"  plot: {args.plot_out}")
         if args.json_out:
             print(f"  json: {args.json_out}")
+        if len(log_files) == 1:
+            print(f"  log: {log_files[0]}")
+        elif log_files:
+            print(f"  log: {log_files[0]} … {log_files[-1].name} ({len(log_files)} segments)")
+    if args.log_out and not log_files:
+        print(f"emulator: {args.log_out}: the run was not recorded (see above)", file=sys.stderr)
     return EXIT_LANDED if result.success else EXIT_NOT_LANDED
 
 

@@ -23,7 +23,7 @@ from companion.control.attitude_mapping import AttitudeLimits
 from companion.control.error_state import Station
 from companion.control.landing_controller import ControllerConfig
 from companion.control.sdre_weights import SdreWeights
-from companion.flight_log import FlightLog, FlightRecorder, LogReadError, RecordingPipeline
+from companion.flight_log import FlightLog, FlightRecorder, LogReadError
 from companion.flight_log import message_codec as codec
 from companion.flight_log.config_record import ConfigRecord
 from companion.flight_log.frame_codec import compressed_image_schema, decode_frame, encode_frame
@@ -45,7 +45,7 @@ from companion.messages import (
     VehicleTelemetry,
 )
 from companion.pipeline import PipelineConfig
-from emulator.fast_runner import FastRun
+from emulator.recorded_run import RecordedFastRun
 from emulator.scenario_loader import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -54,24 +54,9 @@ SINGLE_UAV = REPO / "scenarios/paper-6b-straight-2mps.toml"
 FOXGLOVE_TYPES = {"boolean", "string", "number", "integer", "object", "array"}
 
 
-class RecordedFastRun(FastRun):
-    """Fast mode with the hooks the emulator gets: pipelines wrapped, truth every control step."""
-
-    def __init__(self, scenario, recorder: FlightRecorder) -> None:
-        super().__init__(scenario, "truth")
-        self.recorder = recorder
-        for uav in self.uavs:
-            uav.pipeline = RecordingPipeline(uav.pipeline, recorder)
-
-    def _landing_flag(self, rover):
-        truth = {u.spec.id: u.telemetry(rover.t_s) for u in self.uavs}
-        self.recorder.record_truth(rover.t_s, rover=rover, uavs=truth)
-        return super()._landing_flag(rover)
-
-
 def record_run(path: Path, scenario_path: Path = TWO_UAV, **recorder_options):
     recorder = FlightRecorder(path, clock_description="sim: emulator time", **recorder_options)
-    result, _ = RecordedFastRun(load_scenario(scenario_path), recorder).run()
+    result, _ = RecordedFastRun(load_scenario(scenario_path), recorder, "truth").run()
     recorder.close()
     return result, recorder
 
@@ -300,7 +285,7 @@ class WithCamera:
 def test_frames_are_kept_at_the_configured_rate_on_their_own_channel(tmp_path):
     path = tmp_path / "frames.mcap"
     recorder = FlightRecorder(path, clock_description="sim", frame_rate_hz=5.0)
-    run = RecordedFastRun(load_scenario(SINGLE_UAV), recorder)
+    run = RecordedFastRun(load_scenario(SINGLE_UAV), recorder, "truth")
     for uav in run.uavs:
         uav.pipeline = WithCamera(uav.pipeline)
     run.run()
@@ -454,7 +439,7 @@ def _fill_disk_child(path: str) -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (120_000, 120_000))
     logging.basicConfig(level=logging.ERROR)
     recorder = FlightRecorder(path, clock_description="sim: emulator time", chunk_size=8_000)
-    result, _ = RecordedFastRun(load_scenario(SINGLE_UAV), recorder).run()
+    result, _ = RecordedFastRun(load_scenario(SINGLE_UAV), recorder, "truth").run()
     recorder.close()
     print(f"landed: {result.success}", flush=True)
     os._exit(0)

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_flight_log import SINGLE_UAV, TWO_UAV, RecordedFastRun, record_run
+from test_flight_log import SINGLE_UAV, TWO_UAV, record_run
 
 from companion.estimation.truth import TruthEstimator
 from companion.flight_log import (
@@ -27,6 +27,7 @@ from companion.flight_log import (
 )
 from companion.messages import FlightMode
 from emulator.fast_runner import pipeline_config
+from emulator.recorded_run import RecordedFastRun
 from emulator.scenario_loader import load_scenario
 
 REQUIRED_KEYS = {"setpoints_compared": int, "setpoints_max_abs_diff": float, "identical": bool}
@@ -143,7 +144,7 @@ def _run_with_config(run, scenario, recorder, config) -> None:
     from companion.flight_log import RecordingPipeline
     from companion.pipeline import LandingPipeline
 
-    RecordedFastRun.__init__(run, scenario, recorder)
+    RecordedFastRun.__init__(run, scenario, recorder, "truth")
     for uav in run.uavs:
         uav.pipeline = RecordingPipeline(LandingPipeline(config, TruthEstimator()), recorder)
     assert run.run()[0].success
@@ -157,17 +158,18 @@ def test_replay_command_exits_2_on_a_missing_log(tmp_path, capsys):
 def test_an_estimator_replay_cannot_rebuild_is_refused_until_a_factory_is_registered(
     tmp_path, monkeypatch
 ):
-    path = tmp_path / "vision.mcap"
+    path = tmp_path / "lidar.mcap"
     scenario = load_scenario(SINGLE_UAV)
     recorder = FlightRecorder(path, clock_description="sim")
-    recorder.record_config(1, pipeline_config(scenario.uavs[0], scenario), estimator="vision")
-    RecordedFastRun(scenario, recorder).run()
+    recorder.record_config(1, pipeline_config(scenario.uavs[0], scenario), estimator="lidar")
+    RecordedFastRun(scenario, recorder, "truth").run()
     recorder.close()
-    with pytest.raises(ReplayError, match=r"'vision' estimator.*ESTIMATORS"):
+    with pytest.raises(ReplayError, match=r"'lidar' estimator.*ESTIMATORS"):
         replay(path)
-    monkeypatch.setitem(ESTIMATORS, "vision", lambda record: TruthEstimator())
+    assert replay_main([str(path)]) == 2
+    monkeypatch.setitem(ESTIMATORS, "lidar", lambda record: TruthEstimator())
     report = replay(path)
-    assert report.identical and report.uavs[0].estimator == "vision"
+    assert report.identical and report.uavs[0].estimator == "lidar"
 
 
 # --- SIGKILL -----------------------------------------------------------------------------
@@ -220,7 +222,7 @@ class _RealTimeRun(RecordedFastRun):
     """Fast mode slowed to the wall clock, telling the parent each cycle it recorded."""
 
     def __init__(self, scenario, recorder) -> None:
-        super().__init__(scenario, recorder)
+        super().__init__(scenario, recorder, "truth")
         self.started = time.monotonic()
 
     def _landing_flag(self, rover):

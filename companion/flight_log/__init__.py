@@ -13,20 +13,25 @@ from companion.flight_log.recorder import FlightRecorder
 from companion.flight_log.recording_pipeline import RecordingPipeline
 from companion.flight_log.replay import (
     ESTIMATORS,
+    VISION_INPUTS,
+    RecordedDetections,
     ReplayError,
     ReplayReport,
     default_pipeline,
     replay,
     replay_main,
+    run_replay,
 )
 
 __all__ = [
     "ESTIMATORS",
+    "VISION_INPUTS",
     "ConfigRecord",
     "FlightLog",
     "FlightRecorder",
     "LogMessage",
     "LogReadError",
+    "RecordedDetections",
     "RecordingPipeline",
     "ReplayError",
     "ReplayReport",
@@ -34,4 +39,5 @@ __all__ = [
     "open_log",
     "replay",
     "replay_main",
+    "run_replay",
 ]

@@ -125,6 +125,10 @@ class FlightRecorder:
             "log_time_source": "recorder clock()" if clock else "telemetry.t_s of each cycle",
             "time_unit": "ns",
             "format_version": FORMAT_VERSION,
+            # Replay reads these two to know whether the frames are every one the
+            # pipeline consumed, pixel for pixel ("all" + "png"), or only a look.
+            "frame_rate_hz": "all" if frame_rate_hz is None else repr(float(frame_rate_hz)),
+            "frame_format": frame_format,
             "flush_interval_s": repr(flush_interval_s),
             "fsync_interval_s": repr(fsync_interval_s),
         }

@@ -12,12 +12,22 @@ cycle). A cycle that logged no setpoint is one where the pipeline returned
 none (on the pad); a cycle cut by a crash is not in the log at all, so a
 killed log replays up to the last whole chunk.
 
-Estimators: ``ESTIMATORS`` maps the recorded estimator name to a factory.
-"truth" is rebuilt from the recorded rover state. Vision (and cooperative)
-plug in here: register a factory taking the ``ConfigRecord``; it will be fed
-the recorded frames through ``CycleInputs.frame`` — record them with
-``frame_format="png"`` and ``frame_rate_hz=None`` so it sees every frame,
-pixel for pixel.
+Estimators: ``ESTIMATORS`` maps the recorded estimator name to a factory
+taking the ``ConfigRecord``; by default every name
+``companion.estimation.estimator_factory.build_estimator`` knows ("truth",
+"vision", "cooperative"), built from the recorded ``PipelineConfig`` (whose
+``vision`` part holds the camera figures), exactly as the run built it.
+
+Vision input, decided per log from the recorder's metadata:
+
+- ``"frames"``: the log holds every frame the pipeline consumed, lossless
+  (``frame_rate_hz="all"``, ``frame_format="png"``). The frames go back in
+  and the detector runs again: a changed detector shows up too.
+- ``"detections"``: the frames were decimated or JPEG (lossy), so the pixels
+  cannot reproduce the run. The recorded detection of each cycle that
+  consumed a frame is handed to the estimator in place of the detector's
+  output (``RecordedDetections``); the estimator, controller and automaton
+  replay exactly, the detector itself is not exercised.
 """
 
 from __future__ import annotations
@@ -27,12 +37,15 @@ import json
 import math
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from companion.estimation.truth import TruthEstimator
+import numpy as np
+
+from companion.estimation.estimator_factory import ESTIMATOR_NAMES, build_estimator
 from companion.flight_log.config_record import ConfigRecord
 from companion.flight_log.log_reader import FlightLog, LogReadError
 from companion.flight_log.message_codec import CodecError, to_jsonable
@@ -40,6 +53,7 @@ from companion.flight_log.topics import CONFIG
 from companion.messages import (
     AttitudeSetpoint,
     CameraFrame,
+    Detection,
     LandingFlag,
     ModeTransition,
     RoverState,
@@ -54,6 +68,7 @@ _REPLAYED_KINDS = {
     "flag",
     "rover_state",
     "frame",
+    "detection",
     "setpoint",
     "mode_transition",
 }
@@ -61,9 +76,36 @@ _REPLAYED_KINDS = {
 EstimatorFactory = Callable[[ConfigRecord], TargetEstimator]
 PipelineFactory = Callable[[ConfigRecord], LandingPipeline]
 
-ESTIMATORS: dict[str, EstimatorFactory] = {
-    "truth": lambda record: TruthEstimator(),
-}
+
+def _built_by_name(name: str) -> EstimatorFactory:
+    return lambda record: build_estimator(name, record.pipeline)
+
+
+ESTIMATORS: dict[str, EstimatorFactory] = {name: _built_by_name(name) for name in ESTIMATOR_NAMES}
+VISION_INPUTS = ("frames", "detections")
+_PLACEHOLDER_IMAGE = np.zeros((1, 1, 3), np.uint8)
+
+
+def vision_input_of(metadata: dict[str, str]) -> str:
+    """ "frames" when the log kept every consumed frame losslessly, else "detections"."""
+    lossless = metadata.get("frame_rate_hz") == "all" and metadata.get("frame_format") == "png"
+    return "frames" if lossless else "detections"
+
+
+class RecordedDetections:
+    """A detector that answers with the log's detections, in order (the ``"detections"`` input).
+
+    Why: with decimated or JPEG frames the pixels cannot reproduce what the
+    detector saw; its recorded answers can, bit for bit.
+    """
+
+    def __init__(self) -> None:
+        self.queued: deque[Detection] = deque()
+
+    def detect(self, frame: CameraFrame) -> Detection:
+        if not self.queued:
+            raise ReplayError(f"the estimator asked for a detection at t={frame.t_s} the log lacks")
+        return self.queued.popleft()
 
 
 class ReplayError(ValueError):
@@ -108,6 +150,7 @@ class Divergence:
 class UavReplay:
     uav_id: int
     estimator: str
+    vision_input: str = "frames"
     cycles: int = 0
     setpoints_compared: int = 0
     setpoint_presence_mismatches: int = 0
@@ -134,6 +177,7 @@ class UavReplay:
         return {
             "uav_id": self.uav_id,
             "estimator": self.estimator,
+            "vision_input": self.vision_input,
             "cycles": self.cycles,
             "setpoints_compared": self.setpoints_compared,
             "setpoints_max_abs_diff": self.setpoints_max_abs_diff,
@@ -158,6 +202,7 @@ class ReplayReport:
     clock: str
     uavs: list[UavReplay]
     wall_time_s: float
+    vision_input: str = "frames"
 
     @property
     def setpoints_compared(self) -> int:
@@ -197,6 +242,7 @@ class ReplayReport:
             "log_complete": self.log_complete,
             "cut_at": self.cut_at,
             "clock": self.clock,
+            "vision_input": self.vision_input,
             "wall_time_s": self.wall_time_s,
             "uavs": [u.to_json() for u in self.uavs],
         }
@@ -212,6 +258,7 @@ class _Cycle:
     flag: LandingFlag | None = None
     rover: RoverState | None = None
     frame: CameraFrame | None = None
+    detection: Detection | None = None
     setpoint: AttitudeSetpoint | None = None
     transitions: list[ModeTransition] = field(default_factory=list)
 
@@ -231,9 +278,23 @@ def _abs_diff(a: float, b: float) -> float:
 class _UavReplayer:
     """Drives one UAV's rebuilt pipeline and keeps the score."""
 
-    def __init__(self, record: ConfigRecord, factory: PipelineFactory) -> None:
+    def __init__(self, record: ConfigRecord, factory: PipelineFactory, vision_input: str) -> None:
         self.pipeline = factory(record)
-        self.score = UavReplay(record.uav_id, record.estimator)
+        self.score = UavReplay(record.uav_id, record.estimator, vision_input)
+        self.detections: RecordedDetections | None = None
+        estimator = self.pipeline.estimator
+        if vision_input == "detections" and hasattr(estimator, "detector"):
+            self.detections = RecordedDetections()
+            estimator.detector = self.detections
+
+    def _frame(self, cycle: _Cycle) -> CameraFrame | None:
+        """What goes in as this cycle's frame: the recorded one, or a stand-in for its detection."""
+        if self.detections is None:
+            return cycle.frame
+        if cycle.detection is None:
+            return None  # no frame was consumed this cycle
+        self.detections.queued.append(cycle.detection)
+        return CameraFrame(cycle.detection.t_s, _PLACEHOLDER_IMAGE, 0)
 
     def _diverged(self, cycle: _Cycle, what: str, recorded: Any, replayed: Any) -> None:
         if self.score.first_divergence is None:
@@ -244,7 +305,8 @@ class _UavReplayer:
     def run(self, cycle: _Cycle) -> None:
         if cycle.telemetry is None:
             raise ReplayError(f"UAV {self.score.uav_id} cycle {cycle.seq} has no telemetry")
-        out = self.pipeline.step(CycleInputs(cycle.telemetry, cycle.flag, cycle.frame, cycle.rover))
+        frame = self._frame(cycle)
+        out = self.pipeline.step(CycleInputs(cycle.telemetry, cycle.flag, frame, cycle.rover))
         score = self.score
         score.cycles += 1
         recorded, replayed = cycle.setpoint, out.setpoint
@@ -276,16 +338,26 @@ class _UavReplayer:
             )
 
 
-def replay(path: str | Path, *, pipeline_factory: PipelineFactory | None = None) -> ReplayReport:
+def replay(
+    path: str | Path,
+    *,
+    pipeline_factory: PipelineFactory | None = None,
+    vision_input: str | None = None,
+) -> ReplayReport:
     """Feed every recorded cycle of the log at ``path`` through a rebuilt pipeline.
 
     ``pipeline_factory`` builds each UAV's pipeline from its ``ConfigRecord``
     (default: ``default_pipeline``); pass one that changes the config to see
-    how a change would have flown against the same inputs.
+    how a change would have flown against the same inputs. ``vision_input``
+    ("frames" or "detections") overrides what the log's metadata decides.
     """
     started = time.perf_counter()
     factory = pipeline_factory or default_pipeline
     log = FlightLog(Path(path))
+    if vision_input is None:
+        vision_input = vision_input_of(log.metadata)
+    elif vision_input not in VISION_INPUTS:
+        raise ReplayError(f"vision_input must be one of {VISION_INPUTS}, got {vision_input!r}")
     configs: dict[int, ConfigRecord] = {}
     replayers: dict[int, _UavReplayer] = {}
     open_cycles: dict[int, _Cycle] = {}
@@ -295,7 +367,7 @@ def replay(path: str | Path, *, pipeline_factory: PipelineFactory | None = None)
         if replayer is None:
             if uav_id not in configs:
                 raise ReplayError(f"{path}: UAV {uav_id} has cycles but no /config/uav{uav_id}")
-            replayer = replayers[uav_id] = _UavReplayer(configs[uav_id], factory)
+            replayer = replayers[uav_id] = _UavReplayer(configs[uav_id], factory, vision_input)
         replayer.run(cycle)
 
     try:
@@ -322,6 +394,7 @@ def replay(path: str | Path, *, pipeline_factory: PipelineFactory | None = None)
         clock=log.metadata.get("clock", "unknown"),
         uavs=[replayers[k].score for k in sorted(replayers)],
         wall_time_s=time.perf_counter() - started,
+        vision_input=vision_input,
     )
 
 
@@ -335,8 +408,8 @@ def format_report(report: ReplayReport) -> str:
     lines += [f"  log cut at {c}" for c in report.cut_at]
     for u in report.uavs:
         lines.append(
-            f"  UAV {u.uav_id} ({u.estimator}): {u.cycles} cycles, {u.setpoints_compared} "
-            f"setpoints, max |diff| {u.setpoints_max_abs_diff:.3g}, "
+            f"  UAV {u.uav_id} ({u.estimator}, from {u.vision_input}): {u.cycles} cycles, "
+            f"{u.setpoints_compared} setpoints, max |diff| {u.setpoints_max_abs_diff:.3g}, "
             f"{u.setpoint_presence_mismatches} presence and {u.transition_mismatches} "
             "transition mismatches"
         )
@@ -346,21 +419,33 @@ def format_report(report: ReplayReport) -> str:
     return "\n".join(lines)
 
 
-def replay_main(argv: Sequence[str] | None = None) -> int:
-    """``companion replay LOG [--json OUT] [--plot PNG]``: exit 0 identical, 1 not, 2 unreadable."""
-    parser = argparse.ArgumentParser(
-        prog="companion replay",
-        description="feed a flight log's recorded inputs through the pipeline, compare setpoints",
-    )
+def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+    """``companion replay``'s arguments, shared by ``python -m companion`` and ``replay_main``."""
     parser.add_argument("log", help="an .mcap flight log (or the first segment of a rotated one)")
     parser.add_argument("--json", dest="json_out", help="write the replay report as JSON here")
     parser.add_argument("--plot", dest="plot_out", help="draw the log's figure to this PNG")
-    args = parser.parse_args(argv)
+    parser.add_argument(
+        "--vision-input",
+        choices=VISION_INPUTS,
+        help="feed the recorded frames or the recorded detections (default: what the log allows)",
+    )
+
+
+EXIT_IDENTICAL, EXIT_DIFFERENT, EXIT_UNREADABLE = 0, 1, 2
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Replay, print the report, write the JSON and the plot.
+
+    Exit status: 0 when the replay is identical, 1 when it differs (or
+    compared no setpoint), 2 when the log cannot be read or replayed (missing,
+    not MCAP, no config, an estimator this build does not know).
+    """
     try:
-        report = replay(args.log)
+        report = replay(args.log, vision_input=args.vision_input)
     except (LogReadError, ReplayError) as error:
         print(f"companion replay: {error}", file=sys.stderr)
-        return 2
+        return EXIT_UNREADABLE
     print(format_report(report))
     if args.json_out:
         out = Path(args.json_out)
@@ -370,4 +455,14 @@ def replay_main(argv: Sequence[str] | None = None) -> int:
         from companion.flight_log.log_plots import render_log_plot
 
         render_log_plot(args.log, args.plot_out)
-    return 0 if report.identical else 1
+    return EXIT_IDENTICAL if report.identical else EXIT_DIFFERENT
+
+
+def replay_main(argv: Sequence[str] | None = None) -> int:
+    """``companion replay LOG [--json OUT] [--plot PNG]``: exit 0 identical, 1 not, 2 unreadable."""
+    parser = argparse.ArgumentParser(
+        prog="companion replay",
+        description="feed a flight log's recorded inputs through the pipeline, compare setpoints",
+    )
+    add_replay_arguments(parser)
+    return run_replay(parser.parse_args(argv))

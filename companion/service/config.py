@@ -31,7 +31,13 @@ from rover_link.daemon_config import ConfigError, LinkSettings, _link, _Table
 from rover_link.transports.serial_radio import SerialSettings
 from rover_link.transports.udp_radio import UdpSettings
 
-__all__ = ["ConfigError", "ServiceConfig", "load_service_config", "parse_service_config"]
+__all__ = [
+    "ConfigError",
+    "LogSettings",
+    "ServiceConfig",
+    "load_service_config",
+    "parse_service_config",
+]
 
 URL_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "serial://")
 CAMERA_ESTIMATORS = ("vision", "cooperative")
@@ -73,6 +79,22 @@ class VisionSettings:
 
 
 @dataclass(frozen=True)
+class LogSettings:
+    """``[log]``: where this companion records each flight (``companion.flight_log``).
+
+    ``folder`` None: no log. Each run writes its own file
+    ``uav<ID>_<UTC start>.mcap`` there. ``frame_rate_hz`` None ("all" in the
+    file) keeps every consumed frame as PNG (replay runs the detector; large),
+    a rate keeps that many JPEG frames per second (replay feeds the logged
+    detections). ``max_size_mb``: rotate to a new segment at this size.
+    """
+
+    folder: Path | None = None
+    frame_rate_hz: float | None = 5.0
+    max_size_mb: float | None = None
+
+
+@dataclass(frozen=True)
 class ServiceConfig:
     vehicle: VehicleSettings
     mission: MissionSettings
@@ -81,6 +103,7 @@ class ServiceConfig:
     vision: VisionSettings = field(default_factory=VisionSettings)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     source_path: str = ""
+    log: LogSettings = field(default_factory=LogSettings)
 
     @property
     def uses_camera(self) -> bool:
@@ -175,6 +198,25 @@ def _watchdog(t: _Table) -> WatchdogConfig:
     return settings
 
 
+def _log(t: _Table, config_dir: Path) -> LogSettings:
+    d = LogSettings()
+    folder = t.text("folder", "") if "folder" in t.data else ""
+    rate: float | None = d.frame_rate_hz
+    raw_rate = t.data.get("frame_rate_hz")
+    if isinstance(raw_rate, str):
+        t.used.add("frame_rate_hz")
+        rate = None
+        if raw_rate != "all":
+            t.error("frame_rate_hz", 'a rate in Hz >= 0, or "all"', raw_rate)
+    else:
+        rate = t.number("frame_rate_hz", d.frame_rate_hz or 0.0, 0.0)
+    max_mb = t.number("max_size_mb", 0.0, 0.0, low_open=True) if "max_size_mb" in t.data else None
+    t.close(tuple(sorted(t.used)))
+    return LogSettings(
+        folder=(config_dir / folder) if folder else None, frame_rate_hz=rate, max_size_mb=max_mb
+    )
+
+
 def _camera(data: Any, path: str, errors: list[str]) -> CameraConfig | None:
     if data is None:
         return None
@@ -205,6 +247,7 @@ def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path)
         link = replace(link, settings=replace(link.settings, sender_id=mission.uav_id))
     vision = _vision(top.table("vision", required=False))
     watchdog = _watchdog(top.table("watchdog", required=False))
+    log_settings = _log(top.table("log", required=False), config_dir)
     top.used.add("camera")
     camera = _camera(data.get("camera"), source, errors)
     top.close(tuple(sorted(top.used)))
@@ -212,7 +255,7 @@ def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path)
         top.error("camera", f"a [camera] table: estimator {mission.estimator!r} needs a camera")
     if errors:
         raise ConfigError(errors)
-    return ServiceConfig(vehicle, mission, link, camera, vision, watchdog, source)
+    return ServiceConfig(vehicle, mission, link, camera, vision, watchdog, source, log_settings)
 
 
 def load_service_config(path: str | Path) -> ServiceConfig:

@@ -32,12 +32,14 @@ import enum
 import json
 import logging
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from companion.estimation.estimator_factory import build_estimator
+from companion.flight_log import FlightRecorder, RecordingPipeline
 from companion.messages import (
     AttitudeSetpoint,
     CameraFrame,
@@ -117,6 +119,34 @@ def service_clock() -> Callable[[], float]:
     return clock
 
 
+SERVICE_LOG_CLOCK = (
+    "monotonic: CLOCK_MONOTONIC in s since the companion service started "
+    "(log time = each cycle's telemetry stamp)"
+)
+
+
+def flight_recorder(config: ServiceConfig) -> FlightRecorder | None:
+    """This run's log from ``[log]`` (None without one): one file per run, named by its start.
+
+    A folder that cannot be written is reported by the recorder (one error)
+    and the flight goes on unrecorded.
+    """
+    settings = config.log
+    if settings.folder is None:
+        return None
+    started = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    path = settings.folder / f"uav{config.mission.uav_id}_{started}.mcap"
+    max_bytes = None if settings.max_size_mb is None else int(settings.max_size_mb * 1e6)
+    log.info("recording this flight to %s", path)
+    return FlightRecorder(
+        path,
+        clock_description=SERVICE_LOG_CLOCK,
+        frame_rate_hz=settings.frame_rate_hz,
+        frame_format="png" if settings.frame_rate_hz is None else "jpeg",
+        max_bytes=max_bytes,
+    )
+
+
 def idle_setpoint(t_s: float, yaw_rad: float) -> AttitudeSetpoint:
     """Level, zero thrust: what a vehicle resting on the pad is sent (PX4 then disarms)."""
     return AttitudeSetpoint(t_s, 0.0, 0.0, yaw_rad, 0.0, 0.0)
@@ -147,6 +177,9 @@ class FlightService:
         self.pipeline = LandingPipeline(
             pipeline_config, build_estimator(config.mission.estimator, pipeline_config)
         )
+        self.recorder = flight_recorder(config)
+        if self.recorder is not None:  # records every cycle, on the pipeline's thread
+            self.pipeline = RecordingPipeline(self.pipeline, self.recorder)  # type: ignore[assignment]
         self.watchdog = ApplicationWatchdog(config.watchdog)
         self.period_s = 1.0 / config.mission.control_rate_hz
         self.stage = Stage.STARTING
@@ -417,7 +450,21 @@ class FlightService:
             if self.rover is not None:
                 await self.rover.stop()
             self._executor.shutdown(wait=False, cancel_futures=True)
+            if self.recorder is not None:
+                closer = threading.Thread(target=self._close_log, name="log-close", daemon=True)
+                closer.start()
+                await asyncio.to_thread(closer.join, COMMAND_GRACE_S)
         return status
+
+    def _close_log(self) -> None:
+        """Finish the log after the pipeline thread's last cycle, so no cycle races the close.
+
+        On its own thread: a stalled cycle delays the log's summary, never the exit
+        (the data is already flushed every 0.2 s and survives without it).
+        """
+        self._executor.shutdown(wait=True)
+        if self.recorder is not None:
+            self.recorder.close()
 
     async def _leave_safely(self) -> None:
         telemetry = self.vehicle.latest_telemetry()

@@ -1,0 +1,95 @@
+"""Fast mode, recorded: ``emulator run --log`` writes the run to a flight log (MCAP).
+
+Why a subclass and not a flag inside ``FastRun``: recording is an edge (it
+writes files), and the fast runner stays a pure function of its scenario.
+The two hooks it needs already exist in ``FastRun``:
+
+- each UAV's ``pipeline`` attribute, which is wrapped in a
+  ``RecordingPipeline`` (config once, then every cycle's inputs and outputs);
+- ``_landing_flag(rover)``, called once per control cycle before any UAV
+  steps, where the emulator's ground truth (the rover and every airframe as
+  they really are) is recorded, on the same simulated clock as the cycles.
+
+The clock of the log is the emulator's simulated time (seconds since the
+run's start, as ns in MCAP ``log_time``); the metadata says so.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from companion.flight_log import FlightRecorder, RecordingPipeline
+from companion.messages import LandingFlag, RoverState
+from emulator.fast_runner import CAMERA_ESTIMATORS, FastRun, RunTrace
+from emulator.result import RunResult
+from emulator.scenario import Scenario
+
+SIM_CLOCK = "sim: the emulator's simulated time in s since the run's start (fast mode)"
+
+
+class RecordedFastRun(FastRun):
+    """A ``FastRun`` whose pipelines and ground truth go to ``recorder`` every control cycle."""
+
+    def __init__(
+        self, scenario: Scenario, recorder: FlightRecorder, estimator: str | None = None
+    ) -> None:
+        super().__init__(scenario, estimator)
+        self.recorder = recorder
+        for uav in self.uavs:
+            uav.pipeline = RecordingPipeline(uav.pipeline, recorder)  # type: ignore[assignment]
+
+    def _landing_flag(self, rover: RoverState) -> LandingFlag:
+        truth = {u.spec.id: u.telemetry(rover.t_s) for u in self.uavs}
+        self.recorder.record_truth(rover.t_s, rover=rover, uavs=truth)
+        return super()._landing_flag(rover)
+
+
+def recorder_for_run(
+    path: str | Path,
+    estimator: str,
+    *,
+    frame_rate_hz: float | None = 5.0,
+    max_bytes: int | None = None,
+    clock_description: str = SIM_CLOCK,
+) -> FlightRecorder:
+    """The recorder ``emulator run --log`` uses.
+
+    ``frame_rate_hz`` (default 5) keeps that many JPEG frames per second to
+    look at; replay then feeds the recorded detections in place of the
+    pixels, which reproduces the estimator, controller and automaton bit for
+    bit (``companion.flight_log.replay``). None keeps every frame the
+    pipeline consumed, losslessly (PNG), so replay runs the detector too —
+    about 0.6 MB per 640×480 frame (18 MB/s at 30 Hz), hence not the default.
+    """
+    lossless = frame_rate_hz is None and estimator in CAMERA_ESTIMATORS
+    return FlightRecorder(
+        path,
+        clock_description=clock_description,
+        frame_rate_hz=frame_rate_hz,
+        frame_format="png" if lossless else "jpeg",
+        max_bytes=max_bytes,
+    )
+
+
+def run_fast_recorded(
+    scenario: Scenario,
+    log_path: str | Path,
+    estimator: str | None = None,
+    *,
+    frame_rate_hz: float | None = 5.0,
+    max_bytes: int | None = None,
+) -> tuple[RunResult, RunTrace, list[Path]]:
+    """Fly ``scenario`` in fast mode recording to ``log_path``; returns (result, trace, files).
+
+    The log is closed (summary and indexes written) before this returns,
+    also when the run raises. ``files`` is empty when recording failed (a
+    full disk, an unwritable folder): the flight was flown regardless.
+    """
+    chosen = estimator or scenario.estimator
+    recorder = recorder_for_run(log_path, chosen, frame_rate_hz=frame_rate_hz, max_bytes=max_bytes)
+    try:
+        result, trace = RecordedFastRun(scenario, recorder, estimator).run()
+    finally:
+        recorder.close()
+    files = [p for p in recorder.paths if p.exists()]
+    return result, trace, files
