@@ -8,7 +8,7 @@ import logging
 import sys
 from pathlib import Path
 
-from emulator.hil_runner import HilError, run_hil
+from emulator.hil_runner import HilError, HilLog, run_hil
 from emulator.scenario import Scenario
 
 EXIT_LANDED, EXIT_NOT_LANDED, EXIT_BAD_INPUT = 0, 1, 2
@@ -16,16 +16,28 @@ EXIT_LANDED, EXIT_NOT_LANDED, EXIT_BAD_INPUT = 0, 1, 2
 
 def run_hil_command(scenario: Scenario, args: argparse.Namespace) -> int:
     """Run, write ``--json``, print the summary; exit status as fast mode's."""
-    if args.log_out or args.plot_out:
-        print("emulator: --log and --plot are not available in hil mode yet", file=sys.stderr)
+    if args.plot_out:
+        # The hil run has no sampled trace of its own yet: the companions' logs hold it.
+        print(
+            "emulator: --plot is not available in hil mode; record with --log DIR and plot "
+            "each UAV's log with `companion replay LOG --plot OUT.png`",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
+    log = None
+    if args.log_out:
+        # One MCAP per companion process (each records its own flight, as on a vehicle).
+        folder = Path(args.log_out)
+        if folder.suffix == ".mcap":
+            folder = folder.with_suffix("")
+        log = HilLog(folder, args.log_frame_rate, args.log_max_mb)
     logging.basicConfig(
         level=logging.WARNING if args.quiet else logging.INFO,
         stream=sys.stderr,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     try:
-        result, out = run_hil(scenario, args.estimator)
+        result, out = run_hil(scenario, args.estimator, log=log)
     except HilError as exc:
         print(f"emulator: {args.scenario}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -43,6 +55,8 @@ def run_hil_command(scenario: Scenario, args: argparse.Namespace) -> int:
             )
         if out.get("logs"):
             print(f"  process logs kept in {out['logs']}")
+        for path in out.get("flight_logs", []):
+            print(f"  flight log: {path}")
         if args.json_out:
             print(f"  json: {args.json_out}")
     return EXIT_LANDED if result.success else EXIT_NOT_LANDED

@@ -99,6 +99,27 @@ def toml_text(tables: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class HilLog:
+    """``--log`` in hil: each companion writes ``uav<ID>_<UTC start>.mcap`` into ``folder``.
+
+    ``frame_rate_hz`` None keeps every frame (PNG), as ``--log-frame-rate all``.
+    """
+
+    folder: Path
+    frame_rate_hz: float | None = 5.0
+    max_size_mb: float | None = None
+
+    def table(self) -> dict[str, Any]:
+        table: dict[str, Any] = {
+            "folder": str(self.folder.resolve()),
+            "frame_rate_hz": "all" if self.frame_rate_hz is None else self.frame_rate_hz,
+        }
+        if self.max_size_mb is not None:
+            table["max_size_mb"] = self.max_size_mb
+        return table
+
+
 def companion_tables(
     spec: UavSpec,
     scenario: Scenario,
@@ -108,6 +129,7 @@ def companion_tables(
     daemon_port: int,
     key_hex: str,
     camera_port: int | None,
+    log: HilLog | None = None,
 ) -> dict[str, dict[str, Any]]:
     """The service config an integrator would write for this UAV (see deploy/etc/)."""
     pc = pipeline_config(spec, scenario)
@@ -151,6 +173,8 @@ def companion_tables(
     }
     if camera_port is not None:
         tables["camera"] = {"kind": "emulator-stream", "host": HOST, "port": camera_port}
+    if log is not None:
+        tables["log"] = log.table()
     return tables
 
 
@@ -209,9 +233,14 @@ class HilRun:
     """One hil run: ``await run()`` returns the result JSON dict (fast mode's plus hil keys)."""
 
     def __init__(
-        self, scenario: Scenario, estimator: str | None = None, workdir: Path | None = None
+        self,
+        scenario: Scenario,
+        estimator: str | None = None,
+        workdir: Path | None = None,
+        log: HilLog | None = None,
     ) -> None:
         self.scenario = scenario
+        self.log = log
         self.estimator = estimator or scenario.estimator
         if self.estimator not in HIL_ESTIMATORS:
             raise HilError(f"estimator {self.estimator!r} is not available in hil mode")
@@ -488,6 +517,7 @@ class HilRun:
                     daemon_port,
                     self.key_hex,
                     camera_port,
+                    self.log,
                 )
                 config.write_text(toml_text(tables))
                 uav.stats_path = self.workdir / f"companion-{spec.id}-stats.json"
@@ -574,10 +604,16 @@ class HilRun:
 
 
 async def run_hil_async(
-    scenario: Scenario, estimator: str | None = None, workdir: Path | None = None
+    scenario: Scenario,
+    estimator: str | None = None,
+    workdir: Path | None = None,
+    log: HilLog | None = None,
 ) -> tuple[RunResult, dict[str, Any]]:
     """Run with SIGINT/SIGTERM stopping the run cleanly; the work directory is kept on failure."""
-    hil = HilRun(scenario, estimator, workdir)
+    if log is not None:
+        log.folder.mkdir(parents=True, exist_ok=True)
+        before = set(log.folder.glob("uav*.mcap"))
+    hil = HilRun(scenario, estimator, workdir, log)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -590,10 +626,15 @@ async def run_hil_async(
     hil.cleanup(keep=not hil.result.success)
     if hil.result.success and hil._own_workdir:
         out["logs"] = None
+    if log is not None:
+        out["flight_logs"] = sorted(str(p) for p in set(log.folder.glob("uav*.mcap")) - before)
     return hil.result, out
 
 
 def run_hil(
-    scenario: Scenario, estimator: str | None = None, workdir: Path | None = None
+    scenario: Scenario,
+    estimator: str | None = None,
+    workdir: Path | None = None,
+    log: HilLog | None = None,
 ) -> tuple[RunResult, dict[str, Any]]:
-    return asyncio.run(run_hil_async(scenario, estimator, workdir))
+    return asyncio.run(run_hil_async(scenario, estimator, workdir, log))

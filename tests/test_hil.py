@@ -35,6 +35,8 @@ def test_hil_lands_through_mavsdk_and_scores_like_fast_mode(tmp_path):
             "truth",
             "--json",
             str(out),
+            "--log",
+            str(tmp_path / "logs"),
         ],
         capture_output=True,
         text=True,
@@ -53,3 +55,14 @@ def test_hil_lands_through_mavsdk_and_scores_like_fast_mode(tmp_path):
     assert result["rover_daemon_exit_status"] == 0  # stopped by SIGTERM, cleanly
     assert 0 < result["setpoint_latency_p50_ms"] <= result["setpoint_latency_p99_ms"] < 100
     assert result["landing_order"] == [1]
+    # Each companion recorded its own flight; it replays to the same setpoints.
+    (log,) = result["flight_logs"]
+    replayed = subprocess.run(
+        [sys.executable, "-m", "companion", "replay", log, "--json", str(tmp_path / "r.json")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert replayed.returncode == 0, replayed.stdout + replayed.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["identical"] and report["setpoints_compared"] > 200

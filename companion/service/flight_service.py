@@ -40,10 +40,12 @@ from pathlib import Path
 
 from companion.estimation.estimator_factory import build_estimator
 from companion.flight_log import FlightRecorder, RecordingPipeline
+from companion.landing.uav_phase import phase_of
 from companion.messages import (
     AttitudeSetpoint,
     CameraFrame,
     FlightMode,
+    TargetEstimate,
     UavPhase,
     VehicleTelemetry,
 )
@@ -64,15 +66,6 @@ COMMAND_GRACE_S = 6.0
 DISARM_AFTER_LANDED_S = 5.0
 """PX4 disarms by itself ~2 s after touchdown (COM_DISARM_LAND); if not, we do."""
 CAMERA_READ_TIMEOUT_S = 0.5
-
-PHASES = {
-    FlightMode.HOVER_TRACK: UavPhase.APPROACHING,
-    FlightMode.LAND: UavPhase.LANDING,
-    FlightMode.LANDED: UavPhase.LANDED,
-    FlightMode.TAKEOFF: UavPhase.TAKING_OFF,
-    FlightMode.GOAL: UavPhase.DONE,
-    FlightMode.ABORTED: UavPhase.ABORTED,
-}
 
 
 class MissionEnd(Exception):  # noqa: N818 - the normal end of a flight, not an error
@@ -194,6 +187,7 @@ class FlightService:
         self._landed_since_s: float | None = None
         self._rearming = False
         self._yaw_rad = 0.0
+        self._last_estimate: TargetEstimate | None = None
 
     # ---------------------------------------------------------------- start-up
 
@@ -287,6 +281,7 @@ class FlightService:
         out: CycleOutputs = await loop.run_in_executor(self._executor, self.pipeline.step, inputs)
         now = self.clock()
         self._last_output_s = now
+        self._last_estimate = out.estimate
         self._yaw_rad = telemetry.yaw_rad
         for transition in out.transitions:
             log.info(
@@ -386,7 +381,7 @@ class FlightService:
         failing = False
         period = 1.0 / self.config.mission.status_rate_hz
         while True:
-            phase = PHASES[self.pipeline.mode]
+            phase = phase_of(self.pipeline.mode, self._last_estimate)
             if self.pipeline.mode is FlightMode.LANDED and self.config.mission.goal_m is None:
                 phase = UavPhase.LANDED
             try:
