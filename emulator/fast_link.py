@@ -71,6 +71,8 @@ class _UavEnd:
         self.codec = codec
         self.state = RoverLinkState(max_age_s, codec)
         self.status_seq = SequenceCounter(STATUS_SEQ_BITS)
+        self.last_phase: UavPhase | None = None
+        self.next_report_s = 0.0
 
 
 class FastRoverLink:
@@ -83,7 +85,11 @@ class FastRoverLink:
         *,
         landing_timeout_s: float = 120.0,
         max_age_s: float = 0.5,
+        rate_hz: float = 10.0,
     ) -> None:
+        self.period_s = 1.0 / rate_hz
+        self._next_broadcast_s = 0.0
+        self._last_flag: LandingFlag | None = None
         self.channel = f"coopland-fast-{os.getpid()}-{next(_CHANNELS)}"
         self.codec = RoverLinkCodec()
         self.coordinator = RoverCoordinator(
@@ -106,8 +112,16 @@ class FastRoverLink:
     # -- the rover's side ------------------------------------------------------------------
 
     def broadcast(self, rover: RoverState) -> LandingFlag:
-        """The rover's cycle: hear the UAVs, know its own motion, decide, send flag and state."""
+        """The rover's cycle at ``rate_hz``: hear the UAVs, decide, send flag and state.
+
+        Called every control cycle; between its own cycles it returns the flag
+        it last sent. 10 Hz is a CAN rover's usual rate, and the DBC encoding of
+        every frame is most of fast mode's link cost.
+        """
         now = rover.t_s
+        if self._last_flag is not None and now + 1e-9 < self._next_broadcast_s:
+            return self._last_flag
+        self._next_broadcast_s = now + self.period_s
         for frame in _drain(self._rover_bus):
             message = self._rover_assembler.feed(frame, now)
             if isinstance(message, UavStatus):
@@ -120,6 +134,7 @@ class FastRoverLink:
             _send(self._rover_bus, frame)
         self.stats.frames_to_uavs += len(frames)
         self.events.extend(self.coordinator.drain_events())
+        self._last_flag = flag
         return flag
 
     # -- a UAV's side ----------------------------------------------------------------------
@@ -140,7 +155,14 @@ class FastRoverLink:
     def report_mode(
         self, uav_id: int, mode: FlightMode, estimate: TargetEstimate | None, now_s: float
     ) -> None:
-        self.report(uav_id, phase_of(mode, estimate), now_s)
+        """The companion's status report: at ``rate_hz``, and at once when the phase changes."""
+        end = self._uavs[uav_id]
+        phase = phase_of(mode, estimate)
+        if phase is end.last_phase and now_s + 1e-9 < end.next_report_s:
+            return
+        end.last_phase = phase
+        end.next_report_s = now_s + self.period_s
+        self.report(uav_id, phase, now_s)
 
     def close(self) -> None:
         self._rover_bus.shutdown()

@@ -57,11 +57,14 @@ def detect_contact(
     rover_footprint_m: float | None = None,
 ) -> Contact | None:
     """The contact this physics step ends in, if any (the UAV was airborne before it)."""
+    z = float(position_m[2])
+    if z > rover.position_m[2] and z > 0.0:
+        return None  # above the pad's surface and the ground: nothing to touch (the usual case)
     offset = pad_frame_offset(position_m, rover)
     rel_speed = float(np.linalg.norm(np.subtract(velocity_mps, rover.velocity_mps)))
     half_pad = pad_size_m / 2.0
     half_rover = (rover_footprint_m or pad_size_m) / 2.0
-    z, pad_z = float(position_m[2]), rover.position_m[2]
+    pad_z = rover.position_m[2]
     on_pad = abs(offset[0]) <= half_pad and abs(offset[1]) <= half_pad
     over_rover = abs(offset[0]) <= half_rover and abs(offset[1]) <= half_rover
     if z <= pad_z < previous_z_m and on_pad:

@@ -129,7 +129,11 @@ def test_with_the_rover_state_heard_the_cooperative_estimator_uses_the_link_copy
     assert result.uavs[0].landed
     heard = [(truth, known) for truth, known in seen if known is not None]
     assert len(heard) > 0.9 * len(seen)
-    # What it used came off the bus, not from the truth: quantised by the DBC scaling.
+    # What it used came off the bus, not from the truth: the rover's 10 Hz broadcast,
+    # at most one period old, and quantised by the DBC scaling.
     assert any(known != truth for truth, known in heard)
-    worst = max(abs(k.position_m[0] - t.position_m[0]) for t, k in heard)
-    assert worst < 0.05
+    assert max(t.t_s - k.t_s for t, k in heard) <= 0.1 + 1e-3
+    worst = max(
+        abs(k.position_m[0] - run.rover_motion.state_at(k.t_s).position_m[0]) for _, k in heard
+    )
+    assert worst < 0.01

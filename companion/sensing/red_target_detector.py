@@ -7,9 +7,12 @@ combined, the largest contour, its centroid. Choices made here:
   agree (HSV hue in one of red's two bands with enough saturation and value,
   and a high Cr). Grass, soil, grey pad and dark rover fail both; a false
   centroid costs more than a lost frame, which the estimator bridges.
-- Because of the AND, HSV only matters inside the bounding box of the Cr
-  mask, so HSV (the costliest step) runs on that region alone. The result is
-  the same as on the whole frame; it is only faster.
+- Because of the AND, nothing matters outside the bounding box of the Cr
+  mask, so every full-resolution step runs on that region alone. The box is
+  found on every second pixel of every second row (a quarter of the work):
+  any red blob that survives the 3×3 opening is at least 3 px wide and tall,
+  so it has samples there, and the box (grown by a margin) holds it whole.
+  The result is the same as on the whole frame; it is only faster.
 - The largest blob is the target (paper), but it is reported only if it
   passes the rejection rules of ``DetectorConfig``: big enough, not touching
   the image border (a clipped disc has a biased centroid), shaped like a disc
@@ -97,6 +100,11 @@ class RedTargetDetector:
         self._hsv = np.empty((h, w, 3), np.uint8)
         self._cr = np.empty((h, w), np.uint8)
         self._cr_mask = np.empty((h, w), np.uint8)
+        hs, ws = h // 2, w // 2
+        self._small = np.empty((hs, ws, 3), np.uint8)
+        self._small_ycrcb = np.empty((hs, ws, 3), np.uint8)
+        self._small_cr = np.empty((hs, ws), np.uint8)
+        self._small_mask = np.empty((hs, ws), np.uint8)
         self._band_low = np.empty((h, w), np.uint8)
         self._band_high = np.empty((h, w), np.uint8)
         self._mask = np.empty((h, w), np.uint8)
@@ -108,17 +116,23 @@ class RedTargetDetector:
         image = frame.image_bgr
         h, w = image.shape[:2]
         self._buffers((h, w))
-        cv2.cvtColor(image, cv2.COLOR_BGR2YCrCb, dst=self._ycrcb)
-        cv2.extractChannel(self._ycrcb, 1, dst=self._cr)
-        cv2.threshold(self._cr, self.config.min_cr - 1, 255, cv2.THRESH_BINARY, dst=self._cr_mask)
-        x, y, bw, bh = cv2.boundingRect(self._cr_mask)
+        threshold = self.config.min_cr - 1
+        # Nearest neighbour at exactly half size samples the even rows and columns.
+        small = cv2.resize(image, self._small.shape[1::-1], self._small, 0, 0, cv2.INTER_NEAREST)
+        cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb, dst=self._small_ycrcb)
+        cv2.extractChannel(self._small_ycrcb, 1, dst=self._small_cr)
+        cv2.threshold(self._small_cr, threshold, 255, cv2.THRESH_BINARY, dst=self._small_mask)
+        x, y, bw, bh = cv2.boundingRect(self._small_mask)
         if bw == 0:
             return Detection(frame.t_s, False), Verdict.NO_RED
 
-        pad = self._pad_px
-        x0, y0 = max(x - pad, 0), max(y - pad, 0)
-        x1, y1 = min(x + bw + pad, w), min(y + bh + pad, h)
+        pad = self._pad_px + 2  # + the sampling gap
+        x0, y0 = max(2 * x - pad, 0), max(2 * y - pad, 0)
+        x1, y1 = min(2 * (x + bw) + pad, w), min(2 * (y + bh) + pad, h)
         roi = (slice(y0, y1), slice(x0, x1))
+        ycrcb = cv2.cvtColor(image[roi], cv2.COLOR_BGR2YCrCb, dst=self._ycrcb[roi])
+        cr = cv2.extractChannel(ycrcb, 1, dst=self._cr[roi])
+        cv2.threshold(cr, threshold, 255, cv2.THRESH_BINARY, dst=self._cr_mask[roi])
         hsv = cv2.cvtColor(image[roi], cv2.COLOR_BGR2HSV, dst=self._hsv[roi])
         low = cv2.inRange(hsv, self._hsv_low, self._hsv_low_top, dst=self._band_low[roi])
         high = cv2.inRange(hsv, self._hsv_high, self._hsv_high_top, dst=self._band_high[roi])
