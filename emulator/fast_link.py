@@ -73,6 +73,7 @@ class _UavEnd:
         self.status_seq = SequenceCounter(STATUS_SEQ_BITS)
         self.last_phase: UavPhase | None = None
         self.next_report_s = 0.0
+        self.heard_broadcasts = 0
 
 
 class FastRoverLink:
@@ -89,6 +90,7 @@ class FastRoverLink:
     ) -> None:
         self.period_s = 1.0 / rate_hz
         self._next_broadcast_s = 0.0
+        self._broadcasts = 0
         self._last_flag: LandingFlag | None = None
         self.channel = f"coopland-fast-{os.getpid()}-{next(_CHANNELS)}"
         self.codec = RoverLinkCodec()
@@ -132,6 +134,7 @@ class FastRoverLink:
         frames += self.codec.encode_rover_state(rover, self._rover_seq.next())
         for frame in frames:
             _send(self._rover_bus, frame)
+        self._broadcasts += 1
         self.stats.frames_to_uavs += len(frames)
         self.events.extend(self.coordinator.drain_events())
         self._last_flag = flag
@@ -142,8 +145,10 @@ class FastRoverLink:
     def hear(self, uav_id: int, now_s: float) -> tuple[LandingFlag | None, RoverState | None]:
         """What this UAV's companion has heard and still trusts: flag and rover state, or None."""
         end = self._uavs[uav_id]
-        for frame in _drain(end.bus):
-            end.state.on_frame(frame, now_s)
+        if end.heard_broadcasts != self._broadcasts:  # all a UAV acts on comes from the rover
+            end.heard_broadcasts = self._broadcasts
+            for frame in _drain(end.bus):
+                end.state.on_frame(frame, now_s)
         return end.state.flag(now_s), end.state.rover_state(now_s)
 
     def report(self, uav_id: int, phase: UavPhase, now_s: float) -> None:
