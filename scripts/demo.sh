@@ -15,7 +15,7 @@ shift || true
 mkdir -p out
 name="$(basename "$scenario" .toml)"
 set +e
-.venv/bin/python -m emulator run "$scenario" --estimator truth \
+.venv/bin/python -m emulator run "$scenario" \
     --json "out/$name.json" --plot "out/$name.png" "$@"
 status=$?
 set -e
