@@ -92,19 +92,28 @@ class TargetKalman:
     _pos: list[int] = _POSITION
     _vel: list[int] = _VELOCITY
 
+    _order = 2  # states per axis: position, velocity
+
     def __init__(self, tuning: KalmanTuning | None = None) -> None:
         self.tuning = tuning or KalmanTuning()
-        self._kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
-        self._kf.H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+        dim_x = 2 * self._order
+        self._kf = KalmanFilter(dim_x=dim_x, dim_z=2, dim_u=2)
+        h = np.zeros((2, dim_x))
+        h[0, self._pos[0]] = h[1, self._pos[1]] = 1.0
+        self._kf.H = h
         self._kf.R = np.eye(2) * self.tuning.measurement_std_m**2
         self._q_unit = Q_continuous_white_noise(
-            dim=2, dt=1.0, spectral_density=self.tuning.accel_psd_m2ps3, block_size=2
+            dim=self._order, dt=1.0, spectral_density=self._process_density(), block_size=2
         )
         self._matrices_dt_s = -1.0
         self.initialised = False
         self.age_s = 0.0
         self.consecutive_rejections = 0
         self.last_mahalanobis2 = 0.0
+
+    def _process_density(self) -> float:
+        """White acceleration for the paper's model."""
+        return self.tuning.accel_psd_m2ps3
 
     def reset(self) -> None:
         """Forget the target: the next measurement initialises the filter."""
@@ -251,20 +260,11 @@ class ManeuveringTargetKalman(TargetKalman):
 
     _pos = _MANEUVER_POSITION
     _vel = _MANEUVER_VELOCITY
+    _order = 3  # position, velocity, the rover's acceleration
 
-    def __init__(self, tuning: KalmanTuning | None = None) -> None:
-        self.tuning = tuning or KalmanTuning()
-        self._kf = KalmanFilter(dim_x=6, dim_z=2, dim_u=2)
-        self._kf.H = np.array([[1.0, 0, 0, 0, 0, 0], [0, 0, 0, 1.0, 0, 0]])
-        self._kf.R = np.eye(2) * self.tuning.measurement_std_m**2
-        self._q_unit = Q_continuous_white_noise(
-            dim=3, dt=1.0, spectral_density=self.tuning.rover_jerk_psd_m2ps5, block_size=2
-        )
-        self._matrices_dt_s = -1.0
-        self.initialised = False
-        self.age_s = 0.0
-        self.consecutive_rejections = 0
-        self.last_mahalanobis2 = 0.0
+    def _process_density(self) -> float:
+        """White jerk of the rover's acceleration."""
+        return self.tuning.rover_jerk_psd_m2ps5
 
     def initialise(
         self,
