@@ -11,8 +11,10 @@ no global random state.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -127,7 +129,7 @@ class EmulatedUav:
     def telemetry(self, t_s: float) -> VehicleTelemetry:
         return self.airframe.telemetry(t_s, armed=not self.on_pad, landed=self.on_pad)
 
-    def capture(self, t_s: float, rover: RoverState) -> None:
+    def capture(self, t_s: float, rover_now: Callable[[], RoverState]) -> None:
         """The camera's shutter: a frame from the true pose now, handed over next cycle."""
         if self.renderer is None or t_s + 1e-9 < self.next_frame_t_s:
             return
@@ -136,7 +138,7 @@ class EmulatedUav:
             return
         state = self.airframe.state
         frame = self.renderer.render(
-            t_s, state.position_m, state.roll_rad, state.pitch_rad, state.yaw_rad, rover
+            t_s, state.position_m, state.roll_rad, state.pitch_rad, state.yaw_rad, rover_now()
         )
         if frame is not None:
             self.pending_frame = frame
@@ -217,6 +219,7 @@ class FastRun:
         self.trace = RunTrace(uavs={u.spec.id: u.trace for u in self.uavs})
         self.min_separation_m = math.inf
         self.landed_order: list[int] = []  # the referee's: the order of good touchdowns
+        self._pad_top_m = self.rover_motion.state_at(0.0).position_m[2]  # the rover is level
 
     def _landing_flag(self, rover: RoverState) -> LandingFlag:
         """The rover's cycle: its coordinator decides, the flag goes out on the bus."""
@@ -275,10 +278,19 @@ class FastRun:
             uav.result.outcome = "aborted"
             uav.result.reason = f"landing aborted: {transition.reason}"
 
-    def _physics(self, uav: EmulatedUav, wind_index: int, rover: RoverState, dt: float) -> None:
+    def _physics(
+        self, uav: EmulatedUav, wind_index: int, rover_now: Callable[[], RoverState], dt: float
+    ) -> None:
+        """One physics step; ``rover_now()`` is the rover at the step's end, asked only if needed.
+
+        Most steps of a flight need no rover at all (the UAV is above the pad's
+        surface, nothing to carry or touch), and evaluating the path 200 times a
+        second was a tenth of a truth run.
+        """
         if uav.finished:
             return
         if uav.on_pad:
+            rover = rover_now()
             uav.airframe.rest_on(rover.position_m[2], np.array(rover.velocity_mps))
             c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
             ox, oy = uav.pad_offset_m
@@ -290,6 +302,10 @@ class FastRun:
         wind = self.winds[wind_index].step(dt)
         uav.airframe.step(uav.setpoint, wind, dt)
         state = uav.airframe.state
+        z = float(state.position_m[2])
+        if z > self._pad_top_m and z > 0.0:
+            return  # nothing to touch: detect_contact's own first test, without the rover
+        rover = rover_now()
         contact = detect_contact(
             rover.t_s,
             state.position_m,
@@ -381,10 +397,14 @@ class FastRun:
                 if self._done():
                     break
             step += 1
-            rover_next = self.rover_motion.state_at(step * dt)
+            rover_next_at = functools.cache(
+                functools.partial(self.rover_motion.state_at, step * dt)
+            )
             for index, uav in enumerate(self.uavs):
-                self._physics(uav, index, rover_next, dt)
-                uav.capture(step * dt, rover_next)
+                self._physics(uav, index, rover_next_at, dt)
+                uav.capture(step * dt, rover_next_at)
+            if (step % steps_per_control == 0) or step >= max_steps:
+                rover_next = rover_next_at()
         for uav in self.uavs:
             if uav.result.touchdown_offset_m is None and uav.result.outcome == "timeout":
                 limit = self.scenario.max_time_s

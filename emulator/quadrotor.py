@@ -27,13 +27,20 @@ def wrap_angle(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def body_z_axis(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+def body_z_axis_tuple(
+    roll_rad: float, pitch_rad: float, yaw_rad: float
+) -> tuple[float, float, float]:
     """World direction of the body z axis for R = Rz(ψ)·Ry(θ)·Rx(φ) (FLU)."""
     sr, cr = math.sin(roll_rad), math.cos(roll_rad)
     sp, cp = math.sin(pitch_rad), math.cos(pitch_rad)
     sy, cy = math.sin(yaw_rad), math.cos(yaw_rad)
     bx, by, bz = cr * sp, -sr, cr * cp
-    return np.array([cy * bx - sy * by, sy * bx + cy * by, bz])
+    return cy * bx - sy * by, sy * bx + cy * by, bz
+
+
+def body_z_axis(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """World direction of the body z axis for R = Rz(ψ)·Ry(θ)·Rx(φ) (FLU)."""
+    return np.array(body_z_axis_tuple(roll_rad, pitch_rad, yaw_rad))
 
 
 @dataclass
@@ -75,13 +82,21 @@ class PointMassQuadrotor:
         thrust_sp = max(0.0, min(1.0, setpoint.thrust))
         s.thrust += (thrust_sp - s.thrust) * min(1.0, dt_s / spec.thrust_tau_s)
 
+        # Element by element in the same order as the vector form (so the same bits),
+        # without building small numpy arrays 200 times a second.
         specific_force = s.thrust / spec.hover_thrust * GRAVITY_MPS2
-        accel = specific_force * body_z_axis(s.roll_rad, s.pitch_rad, s.yaw_rad)
-        accel[2] -= GRAVITY_MPS2
-        accel -= spec.drag_per_s * (s.velocity_mps - wind_mps)
-        self.last_acceleration_mps2 = accel
-        s.velocity_mps = s.velocity_mps + accel * dt_s
-        s.position_m = s.position_m + s.velocity_mps * dt_s
+        zx, zy, zz = body_z_axis_tuple(s.roll_rad, s.pitch_rad, s.yaw_rad)
+        drag = spec.drag_per_s
+        vx, vy, vz = (float(v) for v in s.velocity_mps)
+        wx, wy, wz = (float(w) for w in wind_mps)
+        ax = specific_force * zx - drag * (vx - wx)
+        ay = specific_force * zy - drag * (vy - wy)
+        az = (specific_force * zz - GRAVITY_MPS2) - drag * (vz - wz)
+        self.last_acceleration_mps2 = np.array([ax, ay, az])
+        vx, vy, vz = vx + ax * dt_s, vy + ay * dt_s, vz + az * dt_s
+        px, py, pz = (float(p) for p in s.position_m)
+        s.velocity_mps = np.array([vx, vy, vz])
+        s.position_m = np.array([px + vx * dt_s, py + vy * dt_s, pz + vz * dt_s])
 
     def rest_on(self, surface_z_m: float, surface_velocity_mps: np.ndarray) -> None:
         """Sit on a surface (ground or pad): carried with it, motors idle."""

@@ -49,8 +49,8 @@ class _BlindedRun(FastRun):
         for uav in self.uavs:
             capture = uav.capture
 
-            def blinded(t_s, rover, capture=capture, uav=uav):
-                capture(t_s, rover)
+            def blinded(t_s, rover_now, capture=capture, uav=uav):
+                capture(t_s, rover_now)
                 if start_s <= t_s < end_s:
                     uav.pending_frame = None
 

@@ -35,6 +35,7 @@ import numpy as np
 from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 
+_MATRIX_CACHE_SIZE = 64
 _POSITION = [0, 2]
 _VELOCITY = [1, 3]
 
@@ -106,6 +107,7 @@ class TargetKalman:
             dim=self._order, dt=1.0, spectral_density=self._process_density(), block_size=2
         )
         self._matrices_dt_s = -1.0
+        self._matrix_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.initialised = False
         self.age_s = 0.0
         self.consecutive_rejections = 0
@@ -150,11 +152,19 @@ class TargetKalman:
         """
         if dt_s == self._matrices_dt_s:
             return
-        self._kf.F = transition_matrix(dt_s)
-        self._kf.B = control_matrix(dt_s)
-        s = np.array([dt_s**1.5, dt_s**0.5, dt_s**1.5, dt_s**0.5])
-        self._kf.Q = self._q_unit * np.outer(s, s)
+        cached = self._matrix_cache.get(dt_s)
+        if cached is None:
+            # A handful of step lengths recur (the control period, capture offsets):
+            # keep their matrices rather than rebuild them 50 times a second.
+            if len(self._matrix_cache) >= _MATRIX_CACHE_SIZE:
+                self._matrix_cache.clear()
+            cached = self._matrix_cache[dt_s] = self._build_matrices(dt_s)
+        self._kf.F, self._kf.B, self._kf.Q = cached
         self._matrices_dt_s = dt_s
+
+    def _build_matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = np.array([dt_s**1.5, dt_s**0.5, dt_s**1.5, dt_s**0.5])
+        return transition_matrix(dt_s), control_matrix(dt_s), self._q_unit * np.outer(s, s)
 
     def predict(self, dt_s: float, rel_accel_xy: tuple[float, float] | None = None) -> None:
         """Propagate by ``dt_s`` (eq. 35–36) under a known relative acceleration, if any."""
@@ -287,23 +297,18 @@ class ManeuveringTargetKalman(TargetKalman):
         self.age_s = age_s
         self.consecutive_rejections = 0
 
-    def _matrices(self, dt_s: float) -> None:
+    def _build_matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """F, B, Q for this step (Q scaled from the unit-step matrix, as in the base class)."""
-        if dt_s == self._matrices_dt_s:
-            return
         decay = float(np.exp(-dt_s / self.tuning.rover_accel_tau_s))
         axis = np.array([[1.0, dt_s, 0.5 * dt_s * dt_s], [0.0, 1.0, dt_s], [0.0, 0.0, decay]])
         f = np.zeros((6, 6))
         f[:3, :3] = axis
         f[3:, 3:] = axis
-        self._kf.F = f
         half = 0.5 * dt_s * dt_s
         b = np.zeros((6, 2))
         b[0, 0], b[1, 0], b[3, 1], b[4, 1] = half, dt_s, half, dt_s
-        self._kf.B = b
         s = np.array([dt_s**2.5, dt_s**1.5, dt_s**0.5] * 2)
-        self._kf.Q = self._q_unit * np.outer(s, s)
-        self._matrices_dt_s = dt_s
+        return f, b, self._q_unit * np.outer(s, s)
 
     @property
     def rover_acceleration_xy(self) -> np.ndarray:
