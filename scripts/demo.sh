@@ -8,8 +8,13 @@ PYTHON="${PYTHON:-python3}"
 if [ ! -x .venv/bin/python ]; then
     "$PYTHON" -m venv .venv
 fi
-.venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -e ".[test]"
+echo "installing coopland and its pinned dependencies into .venv (log: .venv/install.log) ..."
+if ! { .venv/bin/python -m pip install --quiet --upgrade pip \
+        && .venv/bin/python -m pip install --quiet -e ".[test]"; } > .venv/install.log 2>&1; then
+    cat .venv/install.log
+    echo "install failed (see above)" >&2
+    exit 2
+fi
 scenario="${1:-scenarios/paper-9a-two-uav-straight.toml}"
 shift || true
 mkdir -p out
