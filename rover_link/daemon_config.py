@@ -83,7 +83,7 @@ class DaemonConfig:
     source_path: str
 
 
-class _Table:
+class ConfigTable:
     """One TOML table: typed reads that record errors instead of raising, and unknown keys."""
 
     def __init__(self, data: Mapping[str, Any], prefix: str, errors: list[str], path: str) -> None:
@@ -106,12 +106,12 @@ class _Table:
             self.error(name, "this key (it is required)")
         return self.data.get(name)
 
-    def table(self, name: str, required: bool = True) -> _Table:
+    def table(self, name: str, required: bool = True) -> ConfigTable:
         value = self._get(name, required)
         if value is not None and not isinstance(value, dict):
             self.error(name, "a table", value)
             value = None
-        return _Table(value or {}, self.key(name), self.errors, self.path)
+        return ConfigTable(value or {}, self.key(name), self.errors, self.path)
 
     def number(
         self,
@@ -207,7 +207,7 @@ def _parse_address(value: Any) -> Address | None:
     return (host, int(port))
 
 
-def _key(table: _Table, config_dir: Path) -> bytes:
+def _key(table: ConfigTable, config_dir: Path) -> bytes:
     """The pre-shared radio key from ``key_hex`` or ``key_file`` (hex text), exactly one."""
     has_hex, has_file = "key_hex" in table.data, "key_file" in table.data
     if has_hex == has_file:
@@ -235,7 +235,7 @@ def _key(table: _Table, config_dir: Path) -> bytes:
     return key
 
 
-def _counter_file(table: _Table, config_dir: Path) -> Path | None:
+def _counter_file(table: ConfigTable, config_dir: Path) -> Path | None:
     if "counter_file" not in table.data:
         table.used.add("counter_file")
         return None
@@ -251,7 +251,7 @@ _LINK_KEYS = {
 }
 
 
-def _link(t: _Table, config_dir: Path) -> LinkSettings:
+def link_settings(t: ConfigTable, config_dir: Path) -> LinkSettings:
     transport = t.text("transport", None, LINK_TRANSPORTS)
     max_age_s = t.number("max_age_s", 0.5, 0.0, low_open=True)
     sender_id = t.integer("sender_id", ROVER_SENDER_ID, 0, MAX_UAV_ID)
@@ -283,7 +283,7 @@ def _link(t: _Table, config_dir: Path) -> LinkSettings:
     return LinkSettings(transport=transport, max_age_s=max_age_s, settings=settings)
 
 
-def _peers(t: _Table) -> tuple[Address, ...]:
+def _peers(t: ConfigTable) -> tuple[Address, ...]:
     value = t._get("peers", True)
     if value is None:
         return ()
@@ -294,7 +294,7 @@ def _peers(t: _Table) -> tuple[Address, ...]:
     return tuple(p for p in peers if p is not None)
 
 
-def _rover(t: _Table, link_key: bytes, config_dir: Path) -> RoverSettings:
+def _rover(t: ConfigTable, link_key: bytes, config_dir: Path) -> RoverSettings:
     source = t.text("source", None, ROVER_SOURCES)
     max_age_s = t.number("max_age_s", 0.5, 0.0, low_open=True)
     if source == "mavlink":
@@ -335,7 +335,7 @@ def _rover(t: _Table, link_key: bytes, config_dir: Path) -> RoverSettings:
     return RoverSettings(source=source, max_age_s=max_age_s)
 
 
-def _landing(t: _Table) -> SafetyThresholds:
+def _landing(t: ConfigTable) -> SafetyThresholds:
     defaults = SafetyThresholds()
     headings = t.numbers("headings_deg", None)
     thresholds = SafetyThresholds(
@@ -352,7 +352,7 @@ def _landing(t: _Table) -> SafetyThresholds:
     return thresholds
 
 
-def _queue(t: _Table) -> QueueSettings:
+def _queue(t: ConfigTable) -> QueueSettings:
     value = t._get("uav_ids", True)
     ids: tuple[int, ...] = ()
     if value is not None:
@@ -375,8 +375,8 @@ def _queue(t: _Table) -> QueueSettings:
 def parse_config(data: Mapping[str, Any], source: str, config_dir: Path) -> DaemonConfig:
     """Validate parsed TOML; raises ConfigError with every problem found."""
     errors: list[str] = []
-    top = _Table(data, "", errors, source)
-    link = _link(top.table("link"), config_dir)
+    top = ConfigTable(data, "", errors, source)
+    link = link_settings(top.table("link"), config_dir)
     link_key = link.settings.key if isinstance(link.settings, UdpSettings | SerialSettings) else b""
     rover = _rover(top.table("rover"), link_key, config_dir)
     landing = _landing(top.table("landing", required=False))

@@ -27,7 +27,7 @@ from companion.landing.automaton import AutomatonConfig
 from companion.pipeline import PipelineConfig
 from companion.sensing.camera_source import CameraConfig, CameraConfigError
 from companion.service.app_watchdog import WatchdogConfig
-from rover_link.daemon_config import ConfigError, LinkSettings, _link, _Table
+from rover_link.daemon_config import ConfigError, ConfigTable, LinkSettings, link_settings
 from rover_link.transports.serial_radio import SerialSettings
 from rover_link.transports.udp_radio import UdpSettings
 
@@ -134,7 +134,7 @@ class ServiceConfig:
         )
 
 
-def _vehicle(t: _Table) -> VehicleSettings:
+def _vehicle(t: ConfigTable) -> VehicleSettings:
     url = t.text("connection_url", None)
     if url and not url.startswith(URL_SCHEMES):
         t.error("connection_url", "a MAVSDK URL starting with " + " or ".join(URL_SCHEMES), url)
@@ -153,7 +153,7 @@ def _vehicle(t: _Table) -> VehicleSettings:
     return settings
 
 
-def _mission(t: _Table) -> MissionSettings:
+def _mission(t: ConfigTable) -> MissionSettings:
     estimator = t.text("estimator", None, ESTIMATOR_NAMES)
     goal = t.numbers("goal_m", 3)
     settings = MissionSettings(
@@ -171,7 +171,7 @@ def _mission(t: _Table) -> MissionSettings:
     return settings
 
 
-def _vision(t: _Table) -> VisionSettings:
+def _vision(t: ConfigTable) -> VisionSettings:
     d = VisionSettings()
     settings = VisionSettings(
         width_px=t.integer("width_px", d.width_px, 16, 8192),
@@ -185,7 +185,7 @@ def _vision(t: _Table) -> VisionSettings:
     return settings
 
 
-def _watchdog(t: _Table) -> WatchdogConfig:
+def _watchdog(t: ConfigTable) -> WatchdogConfig:
     d = WatchdogConfig()
     settings = WatchdogConfig(
         max_setpoint_age_s=t.number("max_setpoint_age_s", d.max_setpoint_age_s, 0.0, True),
@@ -198,7 +198,7 @@ def _watchdog(t: _Table) -> WatchdogConfig:
     return settings
 
 
-def _log(t: _Table, config_dir: Path) -> LogSettings:
+def _log(t: ConfigTable, config_dir: Path) -> LogSettings:
     d = LogSettings()
     folder = t.text("folder", "") if "folder" in t.data else ""
     rate: float | None = d.frame_rate_hz
@@ -235,11 +235,11 @@ def _camera(data: Any, path: str, errors: list[str]) -> CameraConfig | None:
 def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path) -> ServiceConfig:
     """Validate parsed TOML; raises ConfigError listing every problem, each naming its key."""
     errors: list[str] = []
-    top = _Table(data, "", errors, source)
+    top = ConfigTable(data, "", errors, source)
     vehicle = _vehicle(top.table("vehicle"))
     mission = _mission(top.table("mission"))
     link_table = top.table("rover_link")
-    link = _link(link_table, config_dir)
+    link = link_settings(link_table, config_dir)
     if "sender_id" not in link_table.data and isinstance(
         link.settings, UdpSettings | SerialSettings
     ):
