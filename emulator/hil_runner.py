@@ -30,7 +30,6 @@ import math
 import secrets
 import shutil
 import signal
-import socket
 import sys
 import tempfile
 import time
@@ -44,6 +43,7 @@ from companion.messages import RoverState
 from emulator.camera_renderer import CameraRenderer
 from emulator.camera_stream import CameraStreamServer
 from emulator.fast_runner import pipeline_config, start_state
+from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_vehicle import EmulatedPx4, SurfaceSample
 from emulator.quadrotor import PointMassQuadrotor
 from emulator.result import RunResult, UavResult
@@ -70,13 +70,6 @@ HOST = "127.0.0.1"
 
 class HilError(RuntimeError):
     """The hil run could not be set up (a process would not start, a port would not bind)."""
-
-
-def free_udp_port() -> int:
-    """An ephemeral UDP port on loopback, free right now (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((HOST, 0))
-        return int(s.getsockname()[1])
 
 
 def _toml_value(value: Any) -> str:

@@ -26,6 +26,7 @@ from companion.service.config import ConfigError, load_service_config, parse_ser
 from companion.service.flight_service import EXIT_FAILED, EXIT_OK, FlightService, service_clock
 from emulator.fast_runner import pipeline_config
 from emulator.hil_runner import companion_tables, toml_text
+from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_vehicle import EmulatedPx4
 from emulator.px4_modes import HOLD
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
@@ -44,9 +45,7 @@ def quiet_mavsdk_logs():
 
 
 def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return free_udp_port()
 
 
 def config_data(port: int, **watchdog) -> dict:

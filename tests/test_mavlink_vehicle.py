@@ -23,6 +23,7 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryA
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_frames import GeodeticOrigin, quaternion_ned_from_world
 from emulator.mavlink_vehicle import (
     PX4_FLIGHT_SW_VERSION,
@@ -447,14 +448,6 @@ async def first_value(subscription, where=lambda v: True, timeout=5.0):
                     return value
     finally:
         await subscription.aclose()
-
-
-def free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 async def test_mavsdk_flies_offboard_attitude_with_correct_signs():

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 
 import mavsdk
 import numpy as np
@@ -19,6 +18,7 @@ import pytest
 from companion.messages import AttitudeSetpoint
 from companion.offboard.mavsdk_link import MavsdkVehicleLink
 from companion.offboard.vehicle_link import VehicleLinkError
+from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_vehicle import EmulatedPx4
 from emulator.px4_modes import HOLD, OFFBOARD
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
@@ -35,9 +35,7 @@ def quiet_mavsdk_logs():
 
 
 def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return free_udp_port()
 
 
 def airborne_vehicle(port: int, **kwargs) -> EmulatedPx4:
