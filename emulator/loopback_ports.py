@@ -33,17 +33,26 @@ def _ephemeral_start() -> int:
 
 def free_udp_port(attempts: int = 200) -> int:
     """A UDP port on 127.0.0.1 that is free now and outside the ephemeral range."""
+    return _free_port(socket.SOCK_DGRAM, attempts)
+
+
+def free_tcp_port(attempts: int = 200) -> int:
+    """The same for a TCP listener (a dask scheduler, a camera server)."""
+    return _free_port(socket.SOCK_STREAM, attempts)
+
+
+def _free_port(kind: int, attempts: int) -> int:
     high = _ephemeral_start() - 1
     low = min(_LOWEST, high - 1000)
     for _ in range(attempts):
         port = _rng.randint(low, high)
         if port in _handed_out:
             continue
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        with socket.socket(socket.AF_INET, kind) as s:
             try:
                 s.bind((HOST, port))
             except OSError:
                 continue
         _handed_out.add(port)
         return port
-    raise OSError(f"no free UDP port in {low}..{high} on {HOST} after {attempts} tries")
+    raise OSError(f"no free port in {low}..{high} on {HOST} after {attempts} tries")

@@ -19,6 +19,7 @@ from companion.messages import CameraFrame
 from companion.sensing.camera_source import CameraConfig, CameraState, open_camera
 from companion.sensing.camera_wire import HEADER, MAGIC, VERSION, encode_frame_message
 from emulator.camera_stream import CameraStreamServer
+from emulator.loopback_ports import free_tcp_port
 
 LOOPBACK = "127.0.0.1"
 
@@ -51,10 +52,8 @@ async def _until(condition, timeout_s=3.0):
         await asyncio.sleep(0.005)
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind((LOOPBACK, 0))
-        return s.getsockname()[1]
+def _free_port() -> int:
+    return free_tcp_port()
 
 
 async def _stalled_client(port):

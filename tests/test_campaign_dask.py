@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,6 +24,7 @@ import pytest
 from emulator.__main__ import main
 from emulator.campaign.command import run_campaign
 from emulator.campaign.execution import fly
+from emulator.loopback_ports import free_tcp_port
 
 BASE = """
 name = "tiny"
@@ -63,9 +63,7 @@ def campaign(tmp_path: Path) -> Path:
 
 
 def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_tcp_port()
 
 
 def _stop(proc: subprocess.Popen[bytes]) -> None:

@@ -12,6 +12,7 @@ import socket
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from emulator.loopback_ports import free_udp_port
 from rover_link.daemon_config import MavlinkSourceSettings
 from rover_link.rover_sources import MavlinkRoverSource
 
@@ -19,9 +20,7 @@ pytestmark = pytest.mark.asyncio
 
 
 def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_udp_port()
 
 
 class _Autopilot:
