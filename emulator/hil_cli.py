@@ -57,6 +57,8 @@ def run_hil_command(scenario: Scenario, args: argparse.Namespace) -> int:
             print(f"  process logs kept in {out['logs']}")
         for path in out.get("flight_logs", []):
             print(f"  flight log: {path}")
+        if out.get("truth_log"):
+            print(f"  ground truth log: {out['truth_log']}")
         if args.json_out:
             print(f"  json: {args.json_out}")
     return EXIT_LANDED if result.success else EXIT_NOT_LANDED

@@ -39,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from companion.messages import RoverState
+from companion.flight_log import FlightRecorder
+from companion.messages import RoverState, VehicleTelemetry
 from emulator.camera_renderer import CameraRenderer
 from emulator.camera_stream import CameraStreamServer
 from emulator.fast_runner import pipeline_config, start_state
@@ -234,6 +235,8 @@ class HilRun:
     ) -> None:
         self.scenario = scenario
         self.log = log
+        self._truth: FlightRecorder | None = None
+        self.truth_path: Path | None = None
         self.estimator = estimator or scenario.estimator
         if self.estimator not in HIL_ESTIMATORS:
             raise HilError(f"estimator {self.estimator!r} is not available in hil mode")
@@ -339,6 +342,15 @@ class HilRun:
             contact.error_m,
         )
 
+    def _true_telemetry(self, t_s: float) -> dict[int, VehicleTelemetry]:
+        """Each airframe as it really is, for the ground-truth log."""
+        return {
+            u.spec.id: u.vehicle.airframe.telemetry(
+                t_s, armed=u.vehicle.armed, landed=u.vehicle.landed
+            )
+            for u in self.uavs
+        }
+
     def _separation(self) -> None:
         airborne = [u for u in self.uavs if not u.on_pad and not u.finished]
         for i, a in enumerate(airborne):
@@ -362,6 +374,8 @@ class HilRun:
                 self._score(uav, t)
             self._separation()
             if tick % state_every == 0:
+                if self._truth is not None:
+                    self._truth.record_truth(t, rover=self._rover, uavs=self._true_telemetry(t))
                 frames = self.codec.encode_rover_state(self._rover, self.rover_seq.next())
                 with contextlib.suppress(Exception):
                     await self._state_link.send_all(frames)
@@ -524,6 +538,17 @@ class HilRun:
                     "--stats-json",
                     str(uav.stats_path),
                 )
+            if self.log is not None:
+                stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+                self.truth_path = self.log.folder / f"truth_{stamp}.mcap"
+                self._truth = FlightRecorder(
+                    self.truth_path,
+                    clock_description=(
+                        "hil: seconds since the rover started (CLOCK_MONOTONIC minus the start); "
+                        "each companion's own log counts from its service start"
+                    ),
+                    frame_rate_hz=0,
+                )
             self._t0 = time.monotonic()  # the rover starts once every process is launched
             world = asyncio.create_task(self._world_loop(stop), name="hil-world")
             cameras = [
@@ -551,6 +576,8 @@ class HilRun:
                     await uav.camera.stop()
             if self._state_link is not None:
                 await self._state_link.close()
+            if self._truth is not None:
+                self._truth.close()
         sim_time = self.now_s()
         return self._result(sim_time, time.perf_counter() - wall_start)
 
@@ -621,6 +648,8 @@ async def run_hil_async(
         out["logs"] = None
     if log is not None:
         out["flight_logs"] = sorted(str(p) for p in set(log.folder.glob("uav*.mcap")) - before)
+        truth = hil.truth_path
+        out["truth_log"] = str(truth) if truth is not None and truth.exists() else None
     return hil.result, out
 
 

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from companion.flight_log import FlightLog
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -66,3 +68,7 @@ def test_hil_lands_through_mavsdk_and_scores_like_fast_mode(tmp_path):
     assert replayed.returncode == 0, replayed.stdout + replayed.stderr
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["identical"] and report["setpoints_compared"] > 200
+    # The emulator's ground truth of the same run, in a log of its own.
+    truth = FlightLog(Path(result["truth_log"]))
+    kinds = {item.channel.kind for item in truth.messages()}
+    assert truth.complete and kinds == {"truth_rover", "truth_uav"}
