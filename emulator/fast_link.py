@@ -35,7 +35,7 @@ from rover_link.codec import (
     RoverLinkCodec,
     SequenceCounter,
 )
-from rover_link.coordinator import QueueEvent, RoverCoordinator
+from rover_link.coordinator import RoverCoordinator
 from rover_link.landing_policy import SafetyThresholds
 from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
 from rover_link.transports.base import Frame
@@ -106,7 +106,6 @@ class FastRoverLink:
             uav_id: _UavEnd(uav_id, self._bus(), self.codec, max_age_s) for uav_id in uav_ids
         }
         self.stats = LinkStats()
-        self.events: list[QueueEvent] = []
 
     def _bus(self) -> can.BusABC:
         return can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
@@ -136,7 +135,7 @@ class FastRoverLink:
             _send(self._rover_bus, frame)
         self._broadcasts += 1
         self.stats.frames_to_uavs += len(frames)
-        self.events.extend(self.coordinator.drain_events())
+        self.coordinator.drain_events()  # the daemon logs these; fast mode has no log
         self._last_flag = flag
         return flag
 

@@ -111,8 +111,6 @@ class EmulatedUav:
         self.frame_period_s = 1.0 / scenario.camera.rate_hz
         self.next_frame_t_s = 0.0
         self.pending_frame: CameraFrame | None = None
-        self.frames_rendered = 0
-        self.frames_detected = 0
         self.setpoint = AttitudeSetpoint(
             0.0, 0.0, 0.0, rover.heading_rad, 0.0, vehicle.hover_thrust
         )
@@ -142,7 +140,6 @@ class EmulatedUav:
         )
         if frame is not None:
             self.pending_frame = frame
-            self.frames_rendered += 1
 
     def take_frame(self) -> CameraFrame | None:
         frame, self.pending_frame = self.pending_frame, None
@@ -238,8 +235,6 @@ class FastRun:
         )
         out = uav.pipeline.step(inputs)
         self.link.report_mode(uav.spec.id, out.mode, out.estimate, rover.t_s)
-        if out.detection is not None and out.detection.found:
-            uav.frames_detected += 1
         for transition in out.transitions:
             self._on_transition(uav, transition)
         if out.setpoint is not None:

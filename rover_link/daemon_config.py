@@ -398,18 +398,22 @@ def parse_config(data: Mapping[str, Any], source: str, config_dir: Path) -> Daem
     return DaemonConfig(rover, landing, queue, link, rate_hz, source)
 
 
-def load_config(path: str | Path) -> DaemonConfig:
-    """Read and validate a config file; raises ConfigError naming the file and the keys."""
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """A service config file's TOML; ConfigError naming the file if it cannot be read."""
     source = str(path)
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError([f"{source}: no such file"]) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError([f"{source}: cannot read: {exc}"]) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError([f"{source}: not valid TOML: {exc}"]) from None
-    return parse_config(data, source, Path(path).resolve().parent)
+
+
+def load_config(path: str | Path) -> DaemonConfig:
+    """Read and validate a config file; raises ConfigError naming the file and the keys."""
+    return parse_config(read_toml(path), str(path), Path(path).resolve().parent)
 
 
 def check_config(path: str | Path) -> list[str]:

@@ -13,7 +13,6 @@ validated figures into the ``PipelineConfig`` the pipeline takes.
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -27,7 +26,13 @@ from companion.landing.automaton import AutomatonConfig
 from companion.pipeline import PipelineConfig
 from companion.sensing.camera_source import CameraConfig, CameraConfigError
 from companion.service.app_watchdog import WatchdogConfig
-from rover_link.daemon_config import ConfigError, ConfigTable, LinkSettings, link_settings
+from rover_link.daemon_config import (
+    ConfigError,
+    ConfigTable,
+    LinkSettings,
+    link_settings,
+    read_toml,
+)
 from rover_link.transports.serial_radio import SerialSettings
 from rover_link.transports.udp_radio import UdpSettings
 
@@ -260,13 +265,4 @@ def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path)
 
 def load_service_config(path: str | Path) -> ServiceConfig:
     """Read and validate a config file; raises ConfigError naming the file and the keys."""
-    source = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError([f"{source}: no such file"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError([f"{source}: cannot read: {exc}"]) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([f"{source}: not valid TOML: {exc}"]) from None
-    return parse_service_config(data, source, Path(path).resolve().parent)
+    return parse_service_config(read_toml(path), str(path), Path(path).resolve().parent)

@@ -382,8 +382,6 @@ class FlightService:
         period = 1.0 / self.config.mission.status_rate_hz
         while True:
             phase = phase_of(self.pipeline.mode, self._last_estimate)
-            if self.pipeline.mode is FlightMode.LANDED and self.config.mission.goal_m is None:
-                phase = UavPhase.LANDED
             try:
                 await self.rover.report(phase)
             except TransportError as exc:
