@@ -75,6 +75,22 @@ class RoverBody:
     width_m: float = 1.0
 
 
+_Fill = tuple[np.ndarray, BGR, bool]  # fixed-point pixel vertices, colour, convex
+
+
+def _fixed(pixels: np.ndarray) -> np.ndarray:
+    """Pixel coordinates in OpenCV's fixed point (``_SHIFT_BITS`` fractional bits)."""
+    return np.round(pixels * (1 << _SHIFT_BITS)).astype(np.int32)
+
+
+def _fill(
+    pixels: np.ndarray, colour: BGR, convex: bool, shift_px: np.ndarray | None
+) -> _Fill:
+    if shift_px is not None:
+        pixels = pixels + shift_px
+    return _fixed(pixels), colour, convex
+
+
 def _circle(radius_m: float, count: int = _CIRCLE_VERTICES) -> np.ndarray:
     angles = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
     return np.stack([radius_m * np.cos(angles), radius_m * np.sin(angles), np.zeros(count)], 1)
@@ -242,28 +258,64 @@ class CameraRenderer:
 
         cam = np.asarray(uav_position_m, dtype=float)
         R_wc = self.model.camera_to_world_rotation(roll, pitch, yaw)
-        image = self._background(cam, yaw, R_wc)
+        fills: list[_Fill] = []
+        sky = self._sky_polygon(R_wc)
+        if sky is not None:
+            fills.append((_fixed(sky), SKY_BGR, False))
         for points_w, colour in self._distractors:
-            self._draw(image, points_w, [(slice(None), colour)], cam, R_wc)
-        self._draw_rover(image, cam, R_wc, rover_state, jitter)
+            self._project(fills, points_w, [(slice(None), colour)], cam, R_wc)
+        self._project_rover(fills, cam, R_wc, rover_state, jitter)
         for points_w, colour in self._occluders:
-            self._draw(image, points_w, [(slice(None), colour)], cam, R_wc, convex=False)
-        self._expose(image, gain)
+            self._project(fills, points_w, [(slice(None), colour)], cam, R_wc, convex=False)
+        image = self._compose(self._ground_window(cam, yaw), fills, gain)
         return CameraFrame(t_s=t_s, image_bgr=image, seq=seq)
 
-    def _background(self, cam: np.ndarray, yaw: float, R_wc: np.ndarray) -> np.ndarray:
-        """Ground texture window (slid with the UAV) under a flat sky above the horizon."""
+    def _ground_window(self, cam: np.ndarray, yaw: float) -> np.ndarray:
+        """The ground texture's window under the camera (a read-only view), slid with the UAV."""
         th, tw = _TEXTURE_SHAPE
         forward = cam[0] * math.cos(yaw) + cam[1] * math.sin(yaw)
         left = -cam[0] * math.sin(yaw) + cam[1] * math.cos(yaw)
         oy = round(-forward * GROUND_TEXTURE_PX_PER_M) % th
         ox = round(-left * GROUND_TEXTURE_PX_PER_M) % tw
         h, w = self._shape
-        image = self._texture[oy : oy + h, ox : ox + w].copy()
-        sky = self._sky_polygon(R_wc)
-        if sky is not None:
-            fixed = np.round(sky * (1 << _SHIFT_BITS)).astype(np.int32)
-            cv2.fillPoly(image, [fixed], SKY_BGR, cv2.LINE_AA, _SHIFT_BITS)
+        return self._texture[oy : oy + h, ox : ox + w]
+
+    def _compose(self, ground: np.ndarray, fills: list[_Fill], gain: float) -> np.ndarray:
+        """Exposure and sensor noise over the ground, and the filled polygons, in one pass.
+
+        The frame is ``gain · scene + noise`` per pixel (``cv2.addWeighted``,
+        noise stored offset by 128). Outside the polygons' bounding box the
+        scene is the ground texture itself, so the whole frame is exposed
+        straight from the texture and only the box is drawn and exposed again
+        from a copy — the same pixels as drawing into a full copy first, minus
+        the copy, which was a tenth of a frame's cost.
+        """
+        h, w = self._shape
+        oy = int(self._rng.integers(0, _NOISE_MARGIN_PX))
+        ox = int(self._rng.integers(0, _NOISE_MARGIN_PX))
+        noise = self._noise[oy : oy + h, ox : ox + w]
+        image = cv2.addWeighted(ground, gain, noise, 1.0, -float(_NOISE_OFFSET))
+        if not fills:
+            return image
+        corners = np.concatenate([points for points, _, _ in fills])
+        # Anti-aliased edges reach a pixel past a vertex: grow the box by two.
+        x0 = max(int(corners[:, 0].min()) >> _SHIFT_BITS, 2) - 2
+        y0 = max(int(corners[:, 1].min()) >> _SHIFT_BITS, 2) - 2
+        x1 = min((int(corners[:, 0].max()) >> _SHIFT_BITS) + 3, w)
+        y1 = min((int(corners[:, 1].max()) >> _SHIFT_BITS) + 3, h)
+        if x1 <= x0 or y1 <= y0:
+            return image
+        scene = ground[y0:y1, x0:x1].copy()
+        origin = np.array([x0 << _SHIFT_BITS, y0 << _SHIFT_BITS], np.int32)
+        for points, colour, convex in fills:
+            local = points - origin
+            if convex:
+                cv2.fillConvexPoly(scene, local, colour, cv2.LINE_AA, _SHIFT_BITS)
+            else:
+                cv2.fillPoly(scene, [local], colour, cv2.LINE_AA, _SHIFT_BITS)
+        cv2.addWeighted(
+            scene, gain, noise[y0:y1, x0:x1], 1.0, -float(_NOISE_OFFSET), dst=image[y0:y1, x0:x1]
+        )
         return image
 
     def _sky_polygon(self, R_wc: np.ndarray) -> np.ndarray | None:
@@ -290,9 +342,9 @@ class CameraRenderer:
                 kept.append(corners[i] + s * (corners[j] - corners[i]))
         return np.array(kept)
 
-    def _draw_rover(
+    def _project_rover(
         self,
-        image: np.ndarray,
+        fills: list[_Fill],
         cam: np.ndarray,
         R_wc: np.ndarray,
         rover: RoverState,
@@ -318,11 +370,11 @@ class CameraRenderer:
             polygons.append((self._PAD, PAD_GREY_BGR))
             polygons.append((self._DISC, TARGET_RED_BGR))
         points_w = self._rover_points @ rot.T + origin
-        self._draw(image, points_w, polygons, cam, R_wc, jitter=jitter)
+        self._project(fills, points_w, polygons, cam, R_wc, jitter=jitter)
 
-    def _draw(
+    def _project(
         self,
-        image: np.ndarray,
+        fills: list[_Fill],
         points_w: np.ndarray,
         polygons: Sequence[tuple[Indices, BGR]],
         cam: np.ndarray,
@@ -331,7 +383,7 @@ class CameraRenderer:
         convex: bool = True,
         jitter: np.ndarray | None = None,
     ) -> None:
-        """Fill planar world polygons (vertex indices into ``points_w``) in order, anti-aliased.
+        """Project planar world polygons (vertex indices into ``points_w``) to fills, in order.
 
         All vertices are projected at once; only when some lie behind the
         near plane is each polygon clipped on its own. ``jitter`` moves the
@@ -342,40 +394,16 @@ class CameraRenderer:
             pixels = self._pixels(points_c)
             for indices, colour in polygons:
                 shift = jitter if jitter is not None and indices is self._DISC else None
-                self._fill(image, pixels[indices], colour, convex, shift)
+                fills.append(_fill(pixels[indices], colour, convex, shift))
             return
         for indices, colour in polygons:
             clipped = _clip_near(points_c[indices])
             if len(clipped) >= 3:
                 shift = jitter if jitter is not None and indices is self._DISC else None
-                self._fill(image, self._pixels(clipped), colour, convex, shift)
+                fills.append(_fill(self._pixels(clipped), colour, convex, shift))
 
     def _pixels(self, points_c: np.ndarray) -> np.ndarray:
         m = self.model
         pixels = points_c[:, :2] * (m.focal_px / points_c[:, 2:3])
         pixels += (m.cx_px, m.cy_px)
         return pixels
-
-    @staticmethod
-    def _fill(
-        image: np.ndarray,
-        pixels: np.ndarray,
-        colour: BGR,
-        convex: bool,
-        shift_px: np.ndarray | None,
-    ) -> None:
-        if shift_px is not None:
-            pixels = pixels + shift_px
-        fixed = np.round(pixels * (1 << _SHIFT_BITS)).astype(np.int32)
-        if convex:
-            cv2.fillConvexPoly(image, fixed, colour, cv2.LINE_AA, _SHIFT_BITS)
-        else:
-            cv2.fillPoly(image, [fixed], colour, cv2.LINE_AA, _SHIFT_BITS)
-
-    def _expose(self, image: np.ndarray, gain: float) -> None:
-        """Exposure gain and additive sensor noise in one pass over the frame."""
-        h, w = self._shape
-        oy = int(self._rng.integers(0, _NOISE_MARGIN_PX))
-        ox = int(self._rng.integers(0, _NOISE_MARGIN_PX))
-        noise = self._noise[oy : oy + h, ox : ox + w]
-        cv2.addWeighted(image, gain, noise, 1.0, -float(_NOISE_OFFSET), dst=image)

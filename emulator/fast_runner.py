@@ -11,7 +11,6 @@ no global random state.
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from collections.abc import Callable
@@ -144,6 +143,26 @@ class EmulatedUav:
     def take_frame(self) -> CameraFrame | None:
         frame, self.pending_frame = self.pending_frame, None
         return frame
+
+
+class _RoverAt:
+    """The rover at one instant, evaluated on the first call only: most physics steps never ask.
+
+    A two-slot class rather than ``functools.cache(partial(...))``: it is built 200 times a
+    simulated second, and the cache's wrapper cost more than the path evaluations it saved.
+    """
+
+    __slots__ = ("_motion", "_state", "_t_s")
+
+    def __init__(self, motion: RoverMotion, t_s: float) -> None:
+        self._motion = motion
+        self._t_s = t_s
+        self._state: RoverState | None = None
+
+    def __call__(self) -> RoverState:
+        if self._state is None:
+            self._state = self._motion.state_at(self._t_s)
+        return self._state
 
 
 def safety_thresholds(landing: LandingPolicySpec) -> SafetyThresholds:
@@ -392,9 +411,7 @@ class FastRun:
                 if self._done():
                     break
             step += 1
-            rover_next_at = functools.cache(
-                functools.partial(self.rover_motion.state_at, step * dt)
-            )
+            rover_next_at = _RoverAt(self.rover_motion, step * dt)
             for index, uav in enumerate(self.uavs):
                 self._physics(uav, index, rover_next_at, dt)
                 uav.capture(step * dt, rover_next_at)

@@ -240,3 +240,41 @@ def test_same_seed_gives_the_same_frames_and_another_seed_does_not():
         (x is None) != (y is None) or not np.array_equal(x.image_bgr, y.image_bgr)
         for x, y in zip(a, c, strict=True)
     )
+
+
+@pytest.mark.parametrize(
+    "fills_px",
+    [
+        [],  # nothing in view: the exposed ground alone
+        [[(300, 200), (340, 205), (330, 250), (295, 240)]],  # a small polygon mid-frame
+        [[(-50, 400), (700, 380), (660, 530), (-20, 520)], [(100, 100), (140, 100), (120, 90)]],
+        [[(0.3, 0.2), (639.6, 0.4), (639.5, 120.7), (0.1, 90.2)]],  # a sky band at the top
+    ],
+)
+def test_exposing_only_the_drawn_box_equals_drawing_into_a_full_copy(fills_px):
+    """The renderer exposes the ground straight from the texture and redraws only the polygons'
+    box; the frame must be the one drawing everything into a full copy and exposing it gives."""
+    renderer = _renderer(seed=3)
+    rng_state = renderer._rng.bit_generator.state
+    h, w = CAMERA.height_px, CAMERA.width_px
+    texture = renderer._texture
+    ground = texture[37 : 37 + h, 91 : 91 + w]
+    colours = [(40, 35, 195), (150, 150, 150)]
+    fills = [
+        (np.round(np.array(p, float) * 16).astype(np.int32), colours[i % 2], i % 2 == 0)
+        for i, p in enumerate(fills_px)
+    ]
+    gain = 1.23
+    image = renderer._compose(ground, fills, gain)
+
+    renderer._rng.bit_generator.state = rng_state  # the same noise window
+    oy, ox = (int(renderer._rng.integers(0, 64)) for _ in range(2))
+    reference = ground.copy()
+    for points, colour, convex in fills:
+        if convex:
+            cv2.fillConvexPoly(reference, points, colour, cv2.LINE_AA, 4)
+        else:
+            cv2.fillPoly(reference, [points], colour, cv2.LINE_AA, 4)
+    noise = renderer._noise[oy : oy + h, ox : ox + w]
+    cv2.addWeighted(reference, gain, noise, 1.0, -128.0, dst=reference)
+    np.testing.assert_array_equal(image, reference)
