@@ -83,9 +83,7 @@ def _fixed(pixels: np.ndarray) -> np.ndarray:
     return np.round(pixels * (1 << _SHIFT_BITS)).astype(np.int32)
 
 
-def _fill(
-    pixels: np.ndarray, colour: BGR, convex: bool, shift_px: np.ndarray | None
-) -> _Fill:
+def _fill(pixels: np.ndarray, colour: BGR, convex: bool, shift_px: np.ndarray | None) -> _Fill:
     if shift_px is not None:
         pixels = pixels + shift_px
     return _fixed(pixels), colour, convex
