@@ -9,10 +9,11 @@ combined, the largest contour, its centroid. Choices made here:
   centroid costs more than a lost frame, which the estimator bridges.
 - Because of the AND, nothing matters outside the bounding box of the Cr
   mask, so every full-resolution step runs on that region alone. The box is
-  found on every second pixel of every second row (a quarter of the work):
-  any red blob that survives the 3×3 opening is at least 3 px wide and tall,
-  so it has samples there, and the box (grown by a margin) holds it whole.
-  The result is the same as on the whole frame; it is only faster.
+  found on every second row (half the work, converted in place through a
+  strided view, no resampling copy): any red blob that survives the 3×3
+  opening is at least 3 px tall, so it has samples there, and the box
+  (grown by a margin) holds it whole. The result is the same as on the
+  whole frame; it is only faster.
 - The largest blob is the target (paper), but it is reported only if it
   passes the rejection rules of ``DetectorConfig``: big enough, not touching
   the image border (a clipped disc has a biased centroid), shaped like a disc
@@ -100,11 +101,10 @@ class RedTargetDetector:
         self._hsv = np.empty((h, w, 3), np.uint8)
         self._cr = np.empty((h, w), np.uint8)
         self._cr_mask = np.empty((h, w), np.uint8)
-        hs, ws = h // 2, w // 2
-        self._small = np.empty((hs, ws, 3), np.uint8)
-        self._small_ycrcb = np.empty((hs, ws, 3), np.uint8)
-        self._small_cr = np.empty((hs, ws), np.uint8)
-        self._small_mask = np.empty((hs, ws), np.uint8)
+        hs = (h + 1) // 2
+        self._rows_ycrcb = np.empty((hs, w, 3), np.uint8)
+        self._rows_cr = np.empty((hs, w), np.uint8)
+        self._rows_mask = np.empty((hs, w), np.uint8)
         self._band_low = np.empty((h, w), np.uint8)
         self._band_high = np.empty((h, w), np.uint8)
         self._mask = np.empty((h, w), np.uint8)
@@ -117,18 +117,17 @@ class RedTargetDetector:
         h, w = image.shape[:2]
         self._buffers((h, w))
         threshold = self.config.min_cr - 1
-        # Nearest neighbour at exactly half size samples the even rows and columns.
-        small = cv2.resize(image, self._small.shape[1::-1], self._small, 0, 0, cv2.INTER_NEAREST)
-        cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb, dst=self._small_ycrcb)
-        cv2.extractChannel(self._small_ycrcb, 1, dst=self._small_cr)
-        cv2.threshold(self._small_cr, threshold, 255, cv2.THRESH_BINARY, dst=self._small_mask)
-        x, y, bw, bh = cv2.boundingRect(self._small_mask)
+        # The even rows: a view with twice the row step, which OpenCV reads in place.
+        cv2.cvtColor(image[::2], cv2.COLOR_BGR2YCrCb, dst=self._rows_ycrcb)
+        cv2.extractChannel(self._rows_ycrcb, 1, dst=self._rows_cr)
+        cv2.threshold(self._rows_cr, threshold, 255, cv2.THRESH_BINARY, dst=self._rows_mask)
+        x, y, bw, bh = cv2.boundingRect(self._rows_mask)
         if bw == 0:
             return Detection(frame.t_s, False), Verdict.NO_RED
 
-        pad = self._pad_px + 2  # + the sampling gap
-        x0, y0 = max(2 * x - pad, 0), max(2 * y - pad, 0)
-        x1, y1 = min(2 * (x + bw) + pad, w), min(2 * (y + bh) + pad, h)
+        pad = self._pad_px
+        x0, y0 = max(x - pad, 0), max(2 * y - pad - 2, 0)  # rows: + the sampling gap
+        x1, y1 = min(x + bw + pad, w), min(2 * (y + bh) + pad + 2, h)
         roi = (slice(y0, y1), slice(x0, x1))
         ycrcb = cv2.cvtColor(image[roi], cv2.COLOR_BGR2YCrCb, dst=self._ycrcb[roi])
         cr = cv2.extractChannel(ycrcb, 1, dst=self._cr[roi])
