@@ -19,6 +19,7 @@ is therefore (i + 0.5, j + 0.5).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -102,6 +103,7 @@ def body_rotation(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarr
     )
 
 
+@functools.cache
 def body_from_camera(tilt_deg: float) -> np.ndarray:
     """R_bc: camera axes (x right, y down, z optical) as body (FLU) vectors, one per column.
 
@@ -109,7 +111,9 @@ def body_from_camera(tilt_deg: float) -> np.ndarray:
     image right is body −y; image down completes the right-handed frame.
     """
     st, ct = math.sin(math.radians(tilt_deg)), math.cos(math.radians(tilt_deg))
-    return np.array([[0.0, -st, ct], [-1.0, 0.0, 0.0], [0.0, -ct, -st]])
+    r_bc = np.array([[0.0, -st, ct], [-1.0, 0.0, 0.0], [0.0, -ct, -st]])
+    r_bc.flags.writeable = False  # cached (one per tilt): shared by every caller
+    return r_bc
 
 
 def camera_rotation(

@@ -42,7 +42,9 @@ system is degenerate.) A target pixel whose own ray descends less than
 
 from __future__ import annotations
 
+import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -99,14 +101,46 @@ def _square_around(
     )
 
 
-def homography_from_points(image_px: np.ndarray, ground_m: np.ndarray) -> np.ndarray:
+class _CameraConstants(NamedTuple):
+    """What one camera's homographies share: K⁻¹ and its reference pixels, normalised once."""
+
+    k_inv: np.ndarray
+    pixels: np.ndarray
+    normalised: tuple[np.ndarray, float, np.ndarray]
+
+
+@functools.cache
+def _camera_constants(camera: MountedCamera) -> _CameraConstants:
+    """Built once per camera: the fix path runs 30 times a second and these never change."""
+    intr = camera.intrinsics
+    k_inv = np.array(
+        [
+            [1.0 / intr.fx_px, 0.0, -intr.cx_px / intr.fx_px],
+            [0.0, 1.0 / intr.fy_px, -intr.cy_px / intr.fy_px],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+    pixels = reference_pixels(intr.width_px, intr.height_px)
+    normalised = _hartley_normalise(pixels)
+    for array in (k_inv, pixels, *normalised[::2]):
+        array.flags.writeable = False
+    return _CameraConstants(k_inv, pixels, normalised)
+
+
+def homography_from_points(
+    image_px: np.ndarray,
+    ground_m: np.ndarray,
+    image_normalised: tuple[np.ndarray, float, np.ndarray] | None = None,
+) -> np.ndarray:
     """G (3×3) with [X, Y, 1] ~ G·[a, b, 1], solved from ≥ 4 pairs by SVD (eq. 31–32).
 
     Eq. 31 with image and ground exchanged: two rows per point,
     [a, b, 1, 0, 0, 0, −X·a, −X·b, −X] and [0, 0, 0, a, b, 1, −Y·a, −Y·b, −Y];
     G' is the right singular vector of the smallest singular value.
+    ``image_normalised`` is ``_hartley_normalise(image_px)`` when the caller
+    already has it (the paper's fixed reference pixels).
     """
-    img, s_img, c_img = _hartley_normalise(image_px)
+    img, s_img, c_img = image_normalised or _hartley_normalise(image_px)
     gnd, s_gnd, c_gnd = _hartley_normalise(ground_m)
     n = image_px.shape[0]
     c = np.zeros((2 * n, 9))
@@ -144,18 +178,11 @@ def ground_homography(
     """
     if height_above_pad_m < MIN_HEIGHT_ABOVE_PAD_M:
         return None
-    intr = camera.intrinsics
+    constants = _camera_constants(camera)
     r_wc = camera_rotation(*attitude, camera.tilt_deg)
-    pixels = reference_pixels(intr.width_px, intr.height_px)
+    pixels, normalised = constants.pixels, constants.normalised
     # World directions of the unnormalised rays [(u − cx)/fx, (v − cy)/fy, 1]: affine in (u, v).
-    k_inv = np.array(
-        [
-            [1.0 / intr.fx_px, 0.0, -intr.cx_px / intr.fx_px],
-            [0.0, 1.0 / intr.fy_px, -intr.cy_px / intr.fy_px],
-            [0.0, 0.0, 1.0],
-        ]
-    )
-    to_world = r_wc @ k_inv
+    to_world = r_wc @ constants.k_inv
     target = np.array([target_px[0], target_px[1], 1.0])
     d_target = to_world @ target
     if d_target[2] > -_SIN_MIN_TARGET * float(np.linalg.norm(d_target)):
@@ -164,19 +191,18 @@ def ground_homography(
     norms = np.sqrt(np.einsum("ij,ij->i", dirs, dirs))
     if np.any(dirs[:, 2] > -_SIN_MIN_REFERENCE * norms):
         pixels = _square_around(target_px, to_world[2], float(d_target[2]))
+        normalised = None
         dirs = pixels @ to_world[:, :2].T + to_world[:, 2]
     scale = -height_above_pad_m / dirs[:, 2]
     ground = dirs[:, :2] * scale[:, None]
-    return homography_from_points(pixels, ground)
+    return homography_from_points(pixels, ground, normalised)
 
 
 def map_to_ground(g: np.ndarray, u_px: float, v_px: float) -> tuple[float, float]:
     """Eq. 33 (corrected denominators): the ground offset (e_x, e_y) of pixel (u, v) under G."""
-    w = g[2, 0] * u_px + g[2, 1] * v_px + g[2, 2]
-    return (
-        (g[0, 0] * u_px + g[0, 1] * v_px + g[0, 2]) / w,
-        (g[1, 0] * u_px + g[1, 1] * v_px + g[1, 2]) / w,
-    )
+    (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = g.tolist()
+    w = g20 * u_px + g21 * v_px + g22
+    return (g00 * u_px + g01 * v_px + g02) / w, (g10 * u_px + g11 * v_px + g12) / w
 
 
 def ground_jacobian(g: np.ndarray, u_px: float, v_px: float) -> np.ndarray:
@@ -187,13 +213,14 @@ def ground_jacobian(g: np.ndarray, u_px: float, v_px: float) -> np.ndarray:
     viewing direction as the ray flattens, which a single height-scaled
     number would miss.
     """
-    w = g[2, 0] * u_px + g[2, 1] * v_px + g[2, 2]
+    (g00, g01, _), (g10, g11, _), (g20, g21, g22) = g.tolist()
+    w = g20 * u_px + g21 * v_px + g22
     ex, ey = map_to_ground(g, u_px, v_px)
     return (
         np.array(
             [
-                [g[0, 0] - ex * g[2, 0], g[0, 1] - ex * g[2, 1]],
-                [g[1, 0] - ey * g[2, 0], g[1, 1] - ey * g[2, 1]],
+                [g00 - ex * g20, g01 - ex * g21],
+                [g10 - ey * g20, g11 - ey * g21],
             ]
         )
         / w
