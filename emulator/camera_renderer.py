@@ -283,37 +283,49 @@ class CameraRenderer:
 
         The frame is ``gain · scene + noise`` per pixel (``cv2.addWeighted``,
         noise stored offset by 128). Outside the polygons' bounding box the
-        scene is the ground texture itself, so the whole frame is exposed
-        straight from the texture and only the box is drawn and exposed again
-        from a copy — the same pixels as drawing into a full copy first, minus
-        the copy, which was a tenth of a frame's cost.
+        scene is the ground texture itself, so that part is exposed straight
+        from the texture, and only the box is copied, drawn on and exposed —
+        the same pixels as drawing into a full copy first, minus the copy and
+        the second pass, which were a sixth of a frame's cost.
         """
         h, w = self._shape
         oy = int(self._rng.integers(0, _NOISE_MARGIN_PX))
         ox = int(self._rng.integers(0, _NOISE_MARGIN_PX))
         noise = self._noise[oy : oy + h, ox : ox + w]
-        image = cv2.addWeighted(ground, gain, noise, 1.0, -float(_NOISE_OFFSET))
+        offset = -float(_NOISE_OFFSET)
         if not fills:
-            return image
-        corners = np.concatenate([points for points, _, _ in fills])
-        # Anti-aliased edges reach a pixel past a vertex: grow the box by two.
-        x0 = max(int(corners[:, 0].min()) >> _SHIFT_BITS, 2) - 2
-        y0 = max(int(corners[:, 1].min()) >> _SHIFT_BITS, 2) - 2
-        x1 = min((int(corners[:, 0].max()) >> _SHIFT_BITS) + 3, w)
-        y1 = min((int(corners[:, 1].max()) >> _SHIFT_BITS) + 3, h)
+            return cv2.addWeighted(ground, gain, noise, 1.0, offset)
+        # The fills' box in pixels; anti-aliased edges reach a pixel past a vertex: grow by two.
+        bx, by, bw, bh = cv2.boundingRect(np.concatenate([points for points, _, _ in fills]))
+        x0 = max(bx >> _SHIFT_BITS, 2) - 2
+        y0 = max(by >> _SHIFT_BITS, 2) - 2
+        x1 = min(((bx + bw - 1) >> _SHIFT_BITS) + 3, w)
+        y1 = min(((by + bh - 1) >> _SHIFT_BITS) + 3, h)
         if x1 <= x0 or y1 <= y0:
-            return image
-        scene = ground[y0:y1, x0:x1].copy()
+            return cv2.addWeighted(ground, gain, noise, 1.0, offset)
+        image = np.empty_like(ground)
+        # Around the box: the ground exposed straight into the frame (four bands, any empty).
+        for rows, cols in (
+            (slice(0, y0), slice(0, w)),
+            (slice(y1, h), slice(0, w)),
+            (slice(y0, y1), slice(0, x0)),
+            (slice(y0, y1), slice(x1, w)),
+        ):
+            if rows.start < rows.stop and cols.start < cols.stop:
+                cv2.addWeighted(
+                    ground[rows, cols], gain, noise[rows, cols], 1.0, offset, dst=image[rows, cols]
+                )
+        # In the box: the ground copied, drawn on, then exposed in place.
+        box = image[y0:y1, x0:x1]
+        np.copyto(box, ground[y0:y1, x0:x1])
         origin = np.array([x0 << _SHIFT_BITS, y0 << _SHIFT_BITS], np.int32)
         for points, colour, convex in fills:
             local = points - origin
             if convex:
-                cv2.fillConvexPoly(scene, local, colour, cv2.LINE_AA, _SHIFT_BITS)
+                cv2.fillConvexPoly(box, local, colour, cv2.LINE_AA, _SHIFT_BITS)
             else:
-                cv2.fillPoly(scene, [local], colour, cv2.LINE_AA, _SHIFT_BITS)
-        cv2.addWeighted(
-            scene, gain, noise[y0:y1, x0:x1], 1.0, -float(_NOISE_OFFSET), dst=image[y0:y1, x0:x1]
-        )
+                cv2.fillPoly(box, [local], colour, cv2.LINE_AA, _SHIFT_BITS)
+        cv2.addWeighted(box, gain, noise[y0:y1, x0:x1], 1.0, offset, dst=box)
         return image
 
     def _sky_polygon(self, R_wc: np.ndarray) -> np.ndarray | None:
@@ -325,10 +337,10 @@ class CameraRenderer:
         a = R_wc[2, 0] / m.focal_px
         b = R_wc[2, 1] / m.focal_px
         c = R_wc[2, 2] - a * m.cx_px - b * m.cy_px
-        up = corners @ np.array([a, b]) + c
-        if np.all(up <= 0.0):
+        up = (corners @ np.array([a, b]) + c).tolist()
+        if max(up) <= 0.0:
             return None
-        if np.all(up > 0.0):
+        if min(up) > 0.0:
             return corners
         kept = []
         for i in range(4):

@@ -87,14 +87,14 @@ class PointMassQuadrotor:
         specific_force = s.thrust / spec.hover_thrust * GRAVITY_MPS2
         zx, zy, zz = body_z_axis_tuple(s.roll_rad, s.pitch_rad, s.yaw_rad)
         drag = spec.drag_per_s
-        vx, vy, vz = (float(v) for v in s.velocity_mps)
-        wx, wy, wz = (float(w) for w in wind_mps)
+        vx, vy, vz = s.velocity_mps.tolist()
+        wx, wy, wz = wind_mps.tolist()
         ax = specific_force * zx - drag * (vx - wx)
         ay = specific_force * zy - drag * (vy - wy)
         az = (specific_force * zz - GRAVITY_MPS2) - drag * (vz - wz)
         self.last_acceleration_mps2 = np.array([ax, ay, az])
         vx, vy, vz = vx + ax * dt_s, vy + ay * dt_s, vz + az * dt_s
-        px, py, pz = (float(p) for p in s.position_m)
+        px, py, pz = s.position_m.tolist()
         s.velocity_mps = np.array([vx, vy, vz])
         s.position_m = np.array([px + vx * dt_s, py + vy * dt_s, pz + vz * dt_s])
 
