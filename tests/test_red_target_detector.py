@@ -279,3 +279,42 @@ def test_minimum_area_is_configurable():
     strict = RedTargetDetector(DetectorConfig(min_area_px=500.0))
     detection, verdict = _detect(rover, detector=strict)
     assert not detection.found and verdict is Verdict.TOO_SMALL
+
+
+class _WholeFrameDetector(RedTargetDetector):
+    """The paper's detector on the whole frame: the reference the region search must equal."""
+
+    def _red_region(self, image):
+        return 0, 0, image.shape[1], image.shape[0]
+
+
+def test_searching_only_the_red_region_gives_the_whole_frame_result():
+    """300 frames of targets near and far, tilted, with distractors and lost pads: the fast
+    detector (region found on every third row) reports exactly what the whole-frame one does.
+    One detector of each runs through all of them, so stale buffers would show."""
+    rng = np.random.default_rng(7)
+    fast, whole = RedTargetDetector(), _WholeFrameDetector()
+    verdicts = set()
+    for i in range(300):
+        height = rng.uniform(1.5, 25.0)
+        attitude = tuple(rng.uniform(-0.25, 0.25, 3))
+        u, v = rng.uniform(-40, 680), rng.uniform(-40, 520)  # some off the frame
+        rover = _rover_at_pixel(u, v, np.array([0.0, 0.0, height]), attitude, rng.uniform(-3, 3))
+        distractors = [
+            GroundDisc(
+                (
+                    rover.position_m[0] + rng.uniform(-4, 4),
+                    rover.position_m[1] + rng.uniform(-4, 4),
+                    0.0,
+                ),
+                rng.uniform(0.05, 0.3),
+            )
+            for _ in range(int(rng.integers(0, 3)))
+        ]
+        frame = _renderer(i, distractors=distractors).render(
+            0.0, np.array([0.0, 0.0, height]), *attitude, rover
+        )
+        got, want = fast.detect_with_verdict(frame), whole.detect_with_verdict(frame)
+        assert got == want, f"frame {i}"
+        verdicts.add(want[1])
+    assert {Verdict.FOUND, Verdict.AT_BORDER, Verdict.NO_RED} <= verdicts

@@ -9,11 +9,12 @@ combined, the largest contour, its centroid. Choices made here:
   centroid costs more than a lost frame, which the estimator bridges.
 - Because of the AND, nothing matters outside the bounding box of the Cr
   mask, so every full-resolution step runs on that region alone. The box is
-  found on every second row (half the work, converted in place through a
-  strided view, no resampling copy): any red blob that survives the 3×3
-  opening is at least 3 px tall, so it has samples there, and the box
-  (grown by a margin) holds it whole. The result is the same as on the
-  whole frame; it is only faster.
+  found on every third row (a third of the work, converted in place through
+  a strided view, no resampling copy): a red blob that survives the
+  opening contains the 3×3 kernel's vertical bar, three rows of red, so one
+  of them is sampled, within a pixel of every blob pixel's column; the box
+  (grown by the kernel, the sampling gap and a margin) holds the blob whole.
+  The result is the same as on the whole frame; it is only faster.
 - The largest blob is the target (paper), but it is reported only if it
   passes the rejection rules of ``DetectorConfig``: big enough, not touching
   the image border (a clipped disc has a biased centroid), shaped like a disc
@@ -33,6 +34,8 @@ import cv2
 import numpy as np
 
 from companion.messages import CameraFrame, Detection
+
+_ROW_STEP = 3  # the red box's search samples every third row (see the module docstring)
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,8 @@ class RedTargetDetector:
         c = self.config
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.kernel_px, c.kernel_px))
         self._pad_px = c.kernel_px + 2
+        # Sampling holds only while the opening keeps blobs at least this many rows tall.
+        self._row_step = max(1, min(_ROW_STEP, c.kernel_px))
         self._hsv_low = (0, c.min_saturation, c.min_value)
         self._hsv_low_top = (c.hue_low_max, 255, 255)
         self._hsv_high = (c.hue_high_min, c.min_saturation, c.min_value)
@@ -101,7 +106,7 @@ class RedTargetDetector:
         self._hsv = np.empty((h, w, 3), np.uint8)
         self._cr = np.empty((h, w), np.uint8)
         self._cr_mask = np.empty((h, w), np.uint8)
-        hs = (h + 1) // 2
+        hs = (h + self._row_step - 1) // self._row_step
         self._rows_ycrcb = np.empty((hs, w, 3), np.uint8)
         self._rows_cr = np.empty((hs, w), np.uint8)
         self._rows_mask = np.empty((hs, w), np.uint8)
@@ -116,18 +121,11 @@ class RedTargetDetector:
         image = frame.image_bgr
         h, w = image.shape[:2]
         self._buffers((h, w))
-        threshold = self.config.min_cr - 1
-        # The even rows: a view with twice the row step, which OpenCV reads in place.
-        cv2.cvtColor(image[::2], cv2.COLOR_BGR2YCrCb, dst=self._rows_ycrcb)
-        cv2.extractChannel(self._rows_ycrcb, 1, dst=self._rows_cr)
-        cv2.threshold(self._rows_cr, threshold, 255, cv2.THRESH_BINARY, dst=self._rows_mask)
-        x, y, bw, bh = cv2.boundingRect(self._rows_mask)
-        if bw == 0:
+        region = self._red_region(image)
+        if region is None:
             return Detection(frame.t_s, False), Verdict.NO_RED
-
-        pad = self._pad_px
-        x0, y0 = max(x - pad, 0), max(2 * y - pad - 2, 0)  # rows: + the sampling gap
-        x1, y1 = min(x + bw + pad, w), min(2 * (y + bh) + pad + 2, h)
+        threshold = self.config.min_cr - 1
+        x0, y0, x1, y1 = region
         roi = (slice(y0, y1), slice(x0, x1))
         ycrcb = cv2.cvtColor(image[roi], cv2.COLOR_BGR2YCrCb, dst=self._ycrcb[roi])
         cr = cv2.extractChannel(ycrcb, 1, dst=self._cr[roi])
@@ -159,6 +157,22 @@ class RedTargetDetector:
             Detection(frame.t_s, True, best.centroid_xy, best.area_px),
             Verdict.FOUND,
         )
+
+    def _red_region(self, image: np.ndarray) -> tuple[int, int, int, int] | None:
+        """(x0, y0, x1, y1) holding every pixel that can end up in the mask, or None if none can."""
+        h, w = image.shape[:2]
+        # Every third row: a view with three times the row step, which OpenCV reads in place.
+        cv2.cvtColor(image[:: self._row_step], cv2.COLOR_BGR2YCrCb, dst=self._rows_ycrcb)
+        cv2.extractChannel(self._rows_ycrcb, 1, dst=self._rows_cr)
+        threshold = self.config.min_cr - 1
+        cv2.threshold(self._rows_cr, threshold, 255, cv2.THRESH_BINARY, dst=self._rows_mask)
+        x, y, bw, bh = cv2.boundingRect(self._rows_mask)
+        if bw == 0:
+            return None
+        step, pad = self._row_step, self._pad_px
+        x0, y0 = max(x - pad, 0), max(step * y - pad - (step - 1), 0)
+        x1, y1 = min(x + bw + pad, w), min(step * (y + bh - 1) + 1 + pad + (step - 1), h)
+        return x0, y0, x1, y1
 
     def _judge(self, contour: np.ndarray, shape: tuple[int, int]) -> _Blob:
         """Apply the rejection rules to one blob; on success, its pixel area and centroid."""
@@ -195,7 +209,7 @@ class RedTargetDetector:
         fitted = np.zeros_like(blob)
         cv2.ellipse(fitted, ((ex - rx0, ey - ry0), (ew, eh), angle), 255, cv2.FILLED)
         inter = cv2.countNonZero(cv2.bitwise_and(blob, fitted))
-        union = cv2.countNonZero(cv2.bitwise_or(blob, fitted))
+        union = area + cv2.countNonZero(fitted) - inter  # m00 of a binary image is its count
         if inter < c.min_ellipse_iou * union:
             return _Blob(Verdict.NOT_ELLIPTICAL, area)
         centroid = (moments["m10"] / area + rx0, moments["m01"] / area + ry0)
