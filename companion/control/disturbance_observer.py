@@ -58,7 +58,7 @@ class DisturbanceObserver:
                 modelled[2] -= GRAVITY_MPS2
                 alpha = min(1.0, dt / self.time_constant_s)
                 self.estimate_mps2 += alpha * ((measured - modelled) - self.estimate_mps2)
-                norm = float(np.linalg.norm(self.estimate_mps2))
+                norm = math.hypot(*self.estimate_mps2.tolist())
                 if norm > self.max_mps2:
                     self.estimate_mps2 *= self.max_mps2 / norm
         self._last_t_s = t_s

@@ -68,9 +68,10 @@ def reference_pixels(width_px: int, height_px: int) -> np.ndarray:
 
 def _hartley_normalise(points: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
     """Points moved to their centroid and scaled to mean distance √2, with (scale, centroid)."""
-    centroid = points.mean(axis=0)
+    # np.mean's own arithmetic (sum, then divide) without its Python wrapper: 30 times a second.
+    centroid = np.add.reduce(points, axis=0) / len(points)
     centred = points - centroid
-    mean_dist = float(np.sqrt(centred[:, 0] ** 2 + centred[:, 1] ** 2).mean())
+    mean_dist = float(np.add.reduce(np.sqrt(centred[:, 0] ** 2 + centred[:, 1] ** 2))) / len(points)
     scale = math.sqrt(2.0) / mean_dist
     return centred * scale, scale, centroid
 
@@ -185,11 +186,12 @@ def ground_homography(
     to_world = r_wc @ constants.k_inv
     target = np.array([target_px[0], target_px[1], 1.0])
     d_target = to_world @ target
-    if d_target[2] > -_SIN_MIN_TARGET * float(np.linalg.norm(d_target)):
+    dx, dy, dz = d_target.tolist()
+    if dz > -_SIN_MIN_TARGET * math.sqrt(dx * dx + dy * dy + dz * dz):
         return None
     dirs = pixels @ to_world[:, :2].T + to_world[:, 2]
-    norms = np.sqrt(np.einsum("ij,ij->i", dirs, dirs))
-    if np.any(dirs[:, 2] > -_SIN_MIN_REFERENCE * norms):
+    norms = np.sqrt(np.add.reduce(dirs * dirs, axis=1))
+    if (dirs[:, 2] > -_SIN_MIN_REFERENCE * norms).any():
         pixels = _square_around(target_px, to_world[2], float(d_target[2]))
         normalised = None
         dirs = pixels @ to_world[:, :2].T + to_world[:, 2]

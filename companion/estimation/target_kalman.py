@@ -179,12 +179,18 @@ class TargetKalman:
         self, measurement_xy: tuple[float, float], measurement_cov: np.ndarray | None = None
     ) -> float:
         """yᵀS⁻¹y of a measurement against the prediction: what the gate compares with χ²."""
-        cov = self._kf.R if measurement_cov is None else measurement_cov
-        x = self._kf.x
+        (c00, c01), (c10, c11) = np.asarray(
+            self._kf.R if measurement_cov is None else measurement_cov, dtype=float
+        ).tolist()
+        x, p = self._kf.x, self._kf.P
         i, j = self._pos
-        y = np.array([measurement_xy[0] - x[i, 0], measurement_xy[1] - x[j, 0]])
-        s = self._kf.P[np.ix_(self._pos, self._pos)] + cov
-        return float(y @ np.linalg.solve(s, y))
+        y0 = measurement_xy[0] - float(x[i, 0])
+        y1 = measurement_xy[1] - float(x[j, 0])
+        # S = P_pos + R is 2×2: its inverse in closed form (a LAPACK call cost more than the rest).
+        s00, s01 = float(p[i, i]) + c00, float(p[i, j]) + c01
+        s10, s11 = float(p[j, i]) + c10, float(p[j, j]) + c11
+        det = s00 * s11 - s01 * s10
+        return (y0 * (s11 * y0 - s01 * y1) + y1 * (s00 * y1 - s10 * y0)) / det
 
     def update(
         self,

@@ -206,7 +206,7 @@ class RedTargetDetector:
         area = moments["m00"]
         if area < c.min_area_px:
             return _Blob(Verdict.TOO_SMALL, area)
-        fitted = np.zeros_like(blob)
+        fitted = np.zeros(blob.shape, np.uint8)
         cv2.ellipse(fitted, ((ex - rx0, ey - ry0), (ew, eh), angle), 255, cv2.FILLED)
         inter = cv2.countNonZero(cv2.bitwise_and(blob, fitted))
         union = area + cv2.countNonZero(fitted) - inter  # m00 of a binary image is its count
