@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from companion.control.attitude_mapping import AttitudeLimits
@@ -436,4 +437,16 @@ class FastRun:
 
 
 def run_fast(scenario: Scenario, estimator: str | None = None) -> tuple[RunResult, RunTrace]:
-    return FastRun(scenario, estimator).run()
+    """One fast-mode run, with OpenCV single-threaded while it lasts.
+
+    A fast run's OpenCV calls are many and small (a 640×480 frame, a region
+    of it): waking OpenCV's thread pool for each cost more wall time than it
+    saved and half again the CPU time, measured — and a campaign already runs
+    one process per core. The caller's setting is restored afterwards.
+    """
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return FastRun(scenario, estimator).run()
+    finally:
+        cv2.setNumThreads(threads)
