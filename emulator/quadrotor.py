@@ -62,7 +62,6 @@ class PointMassQuadrotor:
         self._max_tilt_rad = math.radians(spec.max_tilt_deg)
         self._max_tilt_rate_radps = math.radians(spec.max_tilt_rate_dps)
         self._max_yaw_rate_radps = math.radians(spec.max_yaw_rate_dps)
-        self.last_acceleration_mps2 = np.zeros(3)
 
     def _follow(self, current: float, target: float, max_rate: float, dt_s: float) -> float:
         rate = max(-max_rate, min(max_rate, (target - current) / self.spec.attitude_tau_s))
@@ -92,7 +91,6 @@ class PointMassQuadrotor:
         ax = specific_force * zx - drag * (vx - wx)
         ay = specific_force * zy - drag * (vy - wy)
         az = (specific_force * zz - GRAVITY_MPS2) - drag * (vz - wz)
-        self.last_acceleration_mps2 = np.array([ax, ay, az])
         vx, vy, vz = vx + ax * dt_s, vy + ay * dt_s, vz + az * dt_s
         px, py, pz = s.position_m.tolist()
         s.velocity_mps = np.array([vx, vy, vz])

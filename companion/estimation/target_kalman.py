@@ -227,11 +227,11 @@ class TargetKalman:
 
     @property
     def position_xy(self) -> np.ndarray:
-        return self._kf.x[self._pos, 0].copy()
+        return self._kf.x[self._pos, 0]  # fancy indexing: already a copy
 
     @property
     def velocity_xy(self) -> np.ndarray:
-        return self._kf.x[self._vel, 0].copy()
+        return self._kf.x[self._vel, 0]  # fancy indexing: already a copy
 
     @property
     def rover_acceleration_xy(self) -> np.ndarray:
@@ -318,7 +318,7 @@ class ManeuveringTargetKalman(TargetKalman):
 
     @property
     def rover_acceleration_xy(self) -> np.ndarray:
-        return self._kf.x[_MANEUVER_ACCEL, 0].copy()
+        return self._kf.x[_MANEUVER_ACCEL, 0]  # fancy indexing: already a copy
 
     @property
     def state(self) -> np.ndarray:
