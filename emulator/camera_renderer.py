@@ -402,9 +402,12 @@ class CameraRenderer:
         points_c = (points_w - cam) @ R_wc
         if points_c[:, 2].min() >= _NEAR_M:
             pixels = self._pixels(points_c)
+            fixed = _fixed(pixels)  # all vertices at once; the jittered disc on its own
             for indices, colour in polygons:
-                shift = jitter if jitter is not None and indices is self._DISC else None
-                fills.append(_fill(pixels[indices], colour, convex, shift))
+                if jitter is not None and indices is self._DISC:
+                    fills.append(_fill(pixels[indices], colour, convex, jitter))
+                else:
+                    fills.append((fixed[indices], colour, convex))
             return
         for indices, colour in polygons:
             clipped = _clip_near(points_c[indices])
