@@ -46,6 +46,7 @@ import functools
 import math
 from typing import NamedTuple
 
+import cv2
 import numpy as np
 
 from companion.estimation.camera_geometry import Attitude, MountedCamera, camera_rotation
@@ -60,25 +61,26 @@ _SIN_MIN_TARGET = math.sin(math.radians(MIN_TARGET_DEPRESSION_DEG))
 _SIN_MIN_REFERENCE = math.sin(math.radians(MIN_REFERENCE_DEPRESSION_DEG))
 
 
-def reference_pixels(width_px: int, height_px: int) -> np.ndarray:
-    """The paper's five reference pixels (§V.A): the four corners and the centre, 5×2."""
+Points = list[tuple[float, float]]
+
+
+def reference_pixels(width_px: int, height_px: int) -> Points:
+    """The paper's five reference pixels (§V.A): the four corners and the centre."""
     w, h = float(width_px), float(height_px)
-    return np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h], [0.5 * w, 0.5 * h]])
+    return [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h), (0.5 * w, 0.5 * h)]
 
 
-def _hartley_normalise(points: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+def _hartley_normalise(points: Points) -> tuple[Points, float, tuple[float, float]]:
     """Points moved to their centroid and scaled to mean distance √2, with (scale, centroid)."""
-    # np.mean's own arithmetic (sum, then divide) without its Python wrapper: 30 times a second.
-    centroid = np.add.reduce(points, axis=0) / len(points)
-    centred = points - centroid
-    mean_dist = float(np.add.reduce(np.sqrt(centred[:, 0] ** 2 + centred[:, 1] ** 2))) / len(points)
+    n = len(points)
+    cx = sum(p[0] for p in points) / n
+    cy = sum(p[1] for p in points) / n
+    mean_dist = sum(math.hypot(x - cx, y - cy) for x, y in points) / n
     scale = math.sqrt(2.0) / mean_dist
-    return centred * scale, scale, centroid
+    return [((x - cx) * scale, (y - cy) * scale) for x, y in points], scale, (cx, cy)
 
 
-def _square_around(
-    target_px: tuple[float, float], dz_row: np.ndarray, dz_target: float
-) -> np.ndarray:
+def _square_around(target_px: tuple[float, float], dz_row: list[float], dz_target: float) -> Points:
     """The target pixel and a square around it whose rays all descend at least half as steeply.
 
     The world z of the unnormalised ray is affine in (u, v) with gradient
@@ -88,26 +90,24 @@ def _square_around(
     is plenty for conditioning). Four corners of a square and its centre are
     never degenerate (no three of the corners are collinear).
     """
-    slope = abs(float(dz_row[0])) + abs(float(dz_row[1]))
+    slope = abs(dz_row[0]) + abs(dz_row[1])
     half = min(_MAX_SQUARE_HALF_PX, 0.5 * abs(dz_target) / slope) if slope > 0.0 else 1.0
     u, v = target_px
-    return np.array(
-        [
-            [u - half, v - half],
-            [u + half, v - half],
-            [u - half, v + half],
-            [u + half, v + half],
-            [u, v],
-        ]
-    )
+    return [
+        (u - half, v - half),
+        (u + half, v - half),
+        (u - half, v + half),
+        (u + half, v + half),
+        (u, v),
+    ]
 
 
 class _CameraConstants(NamedTuple):
     """What one camera's homographies share: K⁻¹ and its reference pixels, normalised once."""
 
     k_inv: np.ndarray
-    pixels: np.ndarray
-    normalised: tuple[np.ndarray, float, np.ndarray]
+    pixels: Points
+    normalised: tuple[Points, float, tuple[float, float]]
 
 
 @functools.cache
@@ -121,17 +121,15 @@ def _camera_constants(camera: MountedCamera) -> _CameraConstants:
             [0.0, 0.0, 1.0],
         ]
     )
+    k_inv.flags.writeable = False
     pixels = reference_pixels(intr.width_px, intr.height_px)
-    normalised = _hartley_normalise(pixels)
-    for array in (k_inv, pixels, *normalised[::2]):
-        array.flags.writeable = False
-    return _CameraConstants(k_inv, pixels, normalised)
+    return _CameraConstants(k_inv, pixels, _hartley_normalise(pixels))
 
 
 def homography_from_points(
-    image_px: np.ndarray,
-    ground_m: np.ndarray,
-    image_normalised: tuple[np.ndarray, float, np.ndarray] | None = None,
+    image_px: Points,
+    ground_m: Points,
+    image_normalised: tuple[Points, float, tuple[float, float]] | None = None,
 ) -> np.ndarray:
     """G (3×3) with [X, Y, 1] ~ G·[a, b, 1], solved from ≥ 4 pairs by SVD (eq. 31–32).
 
@@ -139,28 +137,34 @@ def homography_from_points(
     [a, b, 1, 0, 0, 0, −X·a, −X·b, −X] and [0, 0, 0, a, b, 1, −Y·a, −Y·b, −Y];
     G' is the right singular vector of the smallest singular value.
     ``image_normalised`` is ``_hartley_normalise(image_px)`` when the caller
-    already has it (the paper's fixed reference pixels).
+    already has it (the paper's fixed reference pixels). Everything but the
+    SVD is a handful of scalars, done on Python floats: as numpy calls it was
+    most of a fix's cost.
     """
-    img, s_img, c_img = image_normalised or _hartley_normalise(image_px)
-    gnd, s_gnd, c_gnd = _hartley_normalise(ground_m)
-    n = image_px.shape[0]
-    c = np.zeros((2 * n, 9))
-    c[0::2, 0:2] = img
-    c[0::2, 2] = 1.0
-    c[1::2, 3:5] = img
-    c[1::2, 5] = 1.0
-    c[0::2, 6:8] = -gnd[:, :1] * img
-    c[0::2, 8] = -gnd[:, 0]
-    c[1::2, 6:8] = -gnd[:, 1:] * img
-    c[1::2, 8] = -gnd[:, 1]
-    _, _, vt = np.linalg.svd(c, full_matrices=False)
-    g_normalised = vt[-1].reshape(3, 3)
-    # Undo the normalisations: G = T_gnd⁻¹ · Ĝ · T_img.
-    t_img = np.array(
-        [[s_img, 0.0, -s_img * c_img[0]], [0.0, s_img, -s_img * c_img[1]], [0, 0, 1.0]]
+    img, s_img, (cx_img, cy_img) = image_normalised or _hartley_normalise(image_px)
+    gnd, s_gnd, (cx_gnd, cy_gnd) = _hartley_normalise(ground_m)
+    rows: list[tuple[float, ...]] = []
+    for (a, b), (x, y) in zip(img, gnd, strict=True):
+        rows.append((a, b, 1.0, 0.0, 0.0, 0.0, -x * a, -x * b, -x))
+        rows.append((0.0, 0.0, 0.0, a, b, 1.0, -y * a, -y * b, -y))
+    # OpenCV's SVD: the same decomposition as numpy's for a third of the call overhead.
+    _, _, vt = cv2.SVDecomp(np.array(rows))
+    h00, h01, h02, h10, h11, h12, h20, h21, h22 = vt[-1].tolist()
+    # Undo the normalisations, G = T_gnd⁻¹ · Ĝ · T_img, with T = [[s, 0, −s·c_x], [0, s, −s·c_y],
+    # [0, 0, 1]]: first M = Ĝ · T_img, column by column ...
+    ox, oy = s_img * cx_img, s_img * cy_img
+    m0 = (s_img * h00, s_img * h01, h02 - ox * h00 - oy * h01)
+    m1 = (s_img * h10, s_img * h11, h12 - ox * h10 - oy * h11)
+    m2 = (s_img * h20, s_img * h21, h22 - ox * h20 - oy * h21)
+    # ... then T_gnd⁻¹ · M, row by row.
+    inv = 1.0 / s_gnd
+    g = np.array(
+        [
+            [inv * m0[k] + cx_gnd * m2[k] for k in range(3)],
+            [inv * m1[k] + cy_gnd * m2[k] for k in range(3)],
+            m2,
+        ]
     )
-    t_gnd_inv = np.array([[1.0 / s_gnd, 0.0, c_gnd[0]], [0.0, 1.0 / s_gnd, c_gnd[1]], [0, 0, 1.0]])
-    g = t_gnd_inv @ g_normalised @ t_img
     return g / g[2, 2] if abs(g[2, 2]) > 1e-12 else g
 
 
@@ -181,22 +185,23 @@ def ground_homography(
         return None
     constants = _camera_constants(camera)
     r_wc = camera_rotation(*attitude, camera.tilt_deg)
-    pixels, normalised = constants.pixels, constants.normalised
     # World directions of the unnormalised rays [(u − cx)/fx, (v − cy)/fy, 1]: affine in (u, v).
-    to_world = r_wc @ constants.k_inv
-    target = np.array([target_px[0], target_px[1], 1.0])
-    d_target = to_world @ target
-    dx, dy, dz = d_target.tolist()
-    if dz > -_SIN_MIN_TARGET * math.sqrt(dx * dx + dy * dy + dz * dz):
+    (ax, bx, cx), (ay, by, cy), (az, bz, cz) = (r_wc @ constants.k_inv).tolist()
+
+    def ray(u: float, v: float) -> tuple[float, float, float]:
+        return ax * u + bx * v + cx, ay * u + by * v + cy, az * u + bz * v + cz
+
+    tx, ty, tz = ray(*target_px)
+    if tz > -_SIN_MIN_TARGET * math.sqrt(tx * tx + ty * ty + tz * tz):
         return None
-    dirs = pixels @ to_world[:, :2].T + to_world[:, 2]
-    norms = np.sqrt(np.add.reduce(dirs * dirs, axis=1))
-    if (dirs[:, 2] > -_SIN_MIN_REFERENCE * norms).any():
-        pixels = _square_around(target_px, to_world[2], float(d_target[2]))
-        normalised = None
-        dirs = pixels @ to_world[:, :2].T + to_world[:, 2]
-    scale = -height_above_pad_m / dirs[:, 2]
-    ground = dirs[:, :2] * scale[:, None]
+    pixels, normalised = constants.pixels, constants.normalised
+    dirs = [ray(u, v) for u, v in pixels]
+    if any(
+        dz > -_SIN_MIN_REFERENCE * math.sqrt(dx * dx + dy * dy + dz * dz) for dx, dy, dz in dirs
+    ):
+        pixels, normalised = _square_around(target_px, [az, bz, cz], tz), None
+        dirs = [ray(u, v) for u, v in pixels]
+    ground = [(-height_above_pad_m / dz * dx, -height_above_pad_m / dz * dy) for dx, dy, dz in dirs]
     return homography_from_points(pixels, ground, normalised)
 
 
