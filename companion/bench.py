@@ -81,7 +81,7 @@ def bench_emulator(scenario_path: str | None = None) -> dict[str, float | str]:
     ``emulator_realtime_factor`` is the scenario's own estimator — by default
     vision, so camera rendering and detection are in it (issue 3 asks ≥ 20×);
     ``emulator_realtime_factor_truth`` is the same landing without a camera,
-    for comparison.
+    for comparison. Each is the median of five runs after one warm-up.
     """
     from emulator.fast_runner import run_fast
     from emulator.scenario_loader import load_scenario, parse_scenario
@@ -100,7 +100,11 @@ def bench_emulator(scenario_path: str | None = None) -> dict[str, float | str]:
             "<bench>",
         )
     ratios: dict[str, list[float]] = {scenario.estimator: [], "truth": []}
-    for _ in range(3):  # interleaved, as everywhere in the bench
+    for estimator in ratios:
+        # Warm-up, not measured: the first run in a process also builds the scenery
+        # texture and the noise planes (once per process) and fills caches.
+        run_fast(scenario, estimator)
+    for _ in range(5):  # interleaved, as everywhere in the bench
         for estimator, samples in ratios.items():
             start = time.perf_counter()
             result, _ = run_fast(scenario, estimator)
