@@ -234,6 +234,13 @@ class TargetKalman:
         return self._kf.x[self._vel, 0]  # fancy indexing: already a copy
 
     @property
+    def velocity_variances(self) -> tuple[float, float]:
+        """P's diagonal at v_x and v_y (without building the 4×4 covariance)."""
+        i, j = self._vel
+        p = self._kf.P
+        return float(p[i, i]), float(p[j, j])
+
+    @property
     def rover_acceleration_xy(self) -> np.ndarray:
         """The paper's model has none: the rover is assumed not to accelerate (assumption 4)."""
         return np.zeros(2)

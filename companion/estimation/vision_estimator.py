@@ -180,6 +180,7 @@ class RoverHeadingTracker:
         self._kf = KalmanFilter(dim_x=2, dim_z=1)
         self._kf.H = np.array([[1.0, 0.0]])
         self._q_unit = Q_continuous_white_noise(2, 1.0, yaw_accel_psd)
+        self._matrix_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._t_s = 0.0
         self.initialised = False
         self.moving = False
@@ -214,6 +215,17 @@ class RoverHeadingTracker:
         turned = self.yaw_rate_radps * self.coast_tau_s * (1.0 - math.exp(-age / self.coast_tau_s))
         return wrap_angle(float(self._kf.x[0, 0]) + turned)
 
+    def _step_matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """F and Q(dt) = S·Q(1)·S (as in TargetKalman), kept for the few step lengths that recur."""
+        cached = self._matrix_cache.get(dt_s)
+        if cached is None:
+            if len(self._matrix_cache) >= 32:
+                self._matrix_cache.clear()
+            s = np.array([dt_s**1.5, dt_s**0.5])
+            cached = np.array([[1.0, dt_s], [0.0, 1.0]]), self._q_unit * np.outer(s, s)
+            self._matrix_cache[dt_s] = cached
+        return cached
+
     def update(
         self, ground_velocity_xy: tuple[float, float], velocity_std_mps: float, t_s: float
     ) -> None:
@@ -229,8 +241,8 @@ class RoverHeadingTracker:
         self.moving = True
         self._t_s = t_s
         if dt_s > 0.0:
-            s = np.array([dt_s**1.5, dt_s**0.5])  # Q(dt) = S·Q(1)·S, as in TargetKalman
-            self._kf.predict(F=np.array([[1.0, dt_s], [0.0, 1.0]]), Q=self._q_unit * np.outer(s, s))
+            f, q = self._step_matrices(dt_s)
+            self._kf.predict(F=f, Q=q)
         predicted = float(self._kf.x[0, 0])
         measured = predicted + wrap_angle(
             math.atan2(ground_velocity_xy[1], ground_velocity_xy[0]) - predicted
@@ -352,8 +364,8 @@ class VisionEstimator:
         """Feed the rover's ground velocity (relative + UAV's, at filter time) to the tracker."""
         rel_v = self.kalman.velocity_xy
         uav_v = self.history.at(self._filter_t_s).velocity_mps
-        p = self.kalman.covariance
-        velocity_std = math.sqrt(0.5 * (p[1, 1] + p[3, 3]))
+        var_x, var_y = self.kalman.velocity_variances
+        velocity_std = math.sqrt(0.5 * (var_x + var_y))
         ground_v = (float(rel_v[0]) + uav_v[0], float(rel_v[1]) + uav_v[1])
         self.heading.update(ground_v, velocity_std, self._filter_t_s)
 
