@@ -442,7 +442,9 @@ def run_fast(scenario: Scenario, estimator: str | None = None) -> tuple[RunResul
     A fast run's OpenCV calls are many and small (a 640×480 frame, a region
     of it): waking OpenCV's thread pool for each cost more wall time than it
     saved and half again the CPU time, measured — and a campaign already runs
-    one process per core. The caller's setting is restored afterwards.
+    one process per core. The caller's setting is restored afterwards. Only
+    speed depends on it: the results with one thread and with two were the
+    same bit for bit (every scenario compared).
     """
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
