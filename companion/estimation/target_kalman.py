@@ -132,15 +132,21 @@ class TargetKalman:
     ) -> None:
         """Start at a measurement with a velocity prior (e.g. "the rover stands still": −v_UAV)."""
         cov = self._kf.R if measurement_cov is None else np.asarray(measurement_cov, dtype=float)
-        self._kf.x = np.array(
-            [[measurement_xy[0]], [velocity_xy[0]], [measurement_xy[1]], [velocity_xy[1]]]
-        )
-        p = np.eye(4) * self.tuning.initial_velocity_std_mps**2
-        p[np.ix_(_POSITION, _POSITION)] = cov
+        x = np.zeros((self._kf.dim_x, 1))
+        x[self._pos, 0] = measurement_xy
+        x[self._vel, 0] = velocity_xy
+        self._kf.x = x
+        p = np.eye(self._kf.dim_x)
+        p[self._vel, self._vel] = self.tuning.initial_velocity_std_mps**2
+        self._extend_prior(p)
+        p[np.ix_(self._pos, self._pos)] = cov
         self._kf.P = p
         self.initialised = True
         self.age_s = age_s
         self.consecutive_rejections = 0
+
+    def _extend_prior(self, p: np.ndarray) -> None:
+        """Set the initial variances of states beyond position and velocity (none here)."""
 
     def _matrices(self, dt_s: float) -> None:
         """F, B, Q for this step; recomputed only when dt changes.
@@ -289,26 +295,9 @@ class ManeuveringTargetKalman(TargetKalman):
         """White jerk of the rover's acceleration."""
         return self.tuning.rover_jerk_psd_m2ps5
 
-    def initialise(
-        self,
-        measurement_xy: tuple[float, float],
-        measurement_cov: np.ndarray | None = None,
-        velocity_xy: tuple[float, float] = (0.0, 0.0),
-        age_s: float = 0.0,
-    ) -> None:
-        cov = self._kf.R if measurement_cov is None else np.asarray(measurement_cov, dtype=float)
-        x = np.zeros((6, 1))
-        x[self._pos, 0] = measurement_xy
-        x[self._vel, 0] = velocity_xy
-        self._kf.x = x
-        p = np.eye(6)
-        p[_MANEUVER_VELOCITY, _MANEUVER_VELOCITY] = self.tuning.initial_velocity_std_mps**2
+    def _extend_prior(self, p: np.ndarray) -> None:
+        """The rover's acceleration starts at zero with its own spread."""
         p[_MANEUVER_ACCEL, _MANEUVER_ACCEL] = self.tuning.initial_rover_accel_std_mps2**2
-        p[np.ix_(self._pos, self._pos)] = cov
-        self._kf.P = p
-        self.initialised = True
-        self.age_s = age_s
-        self.consecutive_rejections = 0
 
     def _build_matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """F, B, Q for this step (Q scaled from the unit-step matrix, as in the base class)."""
