@@ -29,15 +29,40 @@ of the UAV") for its oscillatory velocity.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 
 _MATRIX_CACHE_SIZE = 64
+_M = TypeVar("_M")
 _POSITION = [0, 2]
 _VELOCITY = [1, 3]
+
+
+class StepMatrixCache(Generic[_M]):
+    """A filter's step matrices by step length, built once each.
+
+    A handful of step lengths recur (the control period, capture offsets
+    between 50 Hz cycles and 30 Hz frames): keeping their matrices beats
+    rebuilding them 50 times a second. Bounded: cleared when full.
+    """
+
+    def __init__(self, build: Callable[[float], _M], size: int = _MATRIX_CACHE_SIZE) -> None:
+        self._build = build
+        self._size = size
+        self._by_dt: dict[float, _M] = {}
+
+    def __call__(self, dt_s: float) -> _M:
+        cached = self._by_dt.get(dt_s)
+        if cached is None:
+            if len(self._by_dt) >= self._size:
+                self._by_dt.clear()
+            cached = self._by_dt[dt_s] = self._build(dt_s)
+        return cached
 
 
 @dataclass(frozen=True)
@@ -107,7 +132,7 @@ class TargetKalman:
             dim=self._order, dt=1.0, spectral_density=self._process_density(), block_size=2
         )
         self._matrices_dt_s = -1.0
-        self._matrix_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._step_matrices = StepMatrixCache(self._build_matrices)
         self.initialised = False
         self.age_s = 0.0
         self.consecutive_rejections = 0
@@ -158,14 +183,7 @@ class TargetKalman:
         """
         if dt_s == self._matrices_dt_s:
             return
-        cached = self._matrix_cache.get(dt_s)
-        if cached is None:
-            # A handful of step lengths recur (the control period, capture offsets):
-            # keep their matrices rather than rebuild them 50 times a second.
-            if len(self._matrix_cache) >= _MATRIX_CACHE_SIZE:
-                self._matrix_cache.clear()
-            cached = self._matrix_cache[dt_s] = self._build_matrices(dt_s)
-        self._kf.F, self._kf.B, self._kf.Q = cached
+        self._kf.F, self._kf.B, self._kf.Q = self._step_matrices(dt_s)
         self._matrices_dt_s = dt_s
 
     def _build_matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -47,6 +47,7 @@ from companion.estimation.ground_homography import ground_homography, ground_jac
 from companion.estimation.target_kalman import (
     KalmanTuning,
     ManeuveringTargetKalman,
+    StepMatrixCache,
     TargetKalman,
 )
 from companion.messages import CameraFrame, Detection, RoverState, TargetEstimate, VehicleTelemetry
@@ -180,7 +181,7 @@ class RoverHeadingTracker:
         self._kf = KalmanFilter(dim_x=2, dim_z=1)
         self._kf.H = np.array([[1.0, 0.0]])
         self._q_unit = Q_continuous_white_noise(2, 1.0, yaw_accel_psd)
-        self._matrix_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._step_matrices = StepMatrixCache(self._build_step_matrices)
         self._t_s = 0.0
         self.initialised = False
         self.moving = False
@@ -215,16 +216,10 @@ class RoverHeadingTracker:
         turned = self.yaw_rate_radps * self.coast_tau_s * (1.0 - math.exp(-age / self.coast_tau_s))
         return wrap_angle(float(self._kf.x[0, 0]) + turned)
 
-    def _step_matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """F and Q(dt) = S·Q(1)·S (as in TargetKalman), kept for the few step lengths that recur."""
-        cached = self._matrix_cache.get(dt_s)
-        if cached is None:
-            if len(self._matrix_cache) >= 32:
-                self._matrix_cache.clear()
-            s = np.array([dt_s**1.5, dt_s**0.5])
-            cached = np.array([[1.0, dt_s], [0.0, 1.0]]), self._q_unit * np.outer(s, s)
-            self._matrix_cache[dt_s] = cached
-        return cached
+    def _build_step_matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """F and Q(dt) = S·Q(1)·S, as in TargetKalman."""
+        s = np.array([dt_s**1.5, dt_s**0.5])
+        return np.array([[1.0, dt_s], [0.0, 1.0]]), self._q_unit * np.outer(s, s)
 
     def update(
         self, ground_velocity_xy: tuple[float, float], velocity_std_mps: float, t_s: float
