@@ -293,16 +293,10 @@ class CameraRenderer:
         ox = int(self._rng.integers(0, _NOISE_MARGIN_PX))
         noise = self._noise[oy : oy + h, ox : ox + w]
         offset = -float(_NOISE_OFFSET)
-        if not fills:
+        box_px = self._fills_box(fills)
+        if box_px is None:  # nothing drawn in the frame: the exposed ground alone
             return cv2.addWeighted(ground, gain, noise, 1.0, offset)
-        # The fills' box in pixels; anti-aliased edges reach a pixel past a vertex: grow by two.
-        bx, by, bw, bh = cv2.boundingRect(np.concatenate([points for points, _, _ in fills]))
-        x0 = max(bx >> _SHIFT_BITS, 2) - 2
-        y0 = max(by >> _SHIFT_BITS, 2) - 2
-        x1 = min(((bx + bw - 1) >> _SHIFT_BITS) + 3, w)
-        y1 = min(((by + bh - 1) >> _SHIFT_BITS) + 3, h)
-        if x1 <= x0 or y1 <= y0:
-            return cv2.addWeighted(ground, gain, noise, 1.0, offset)
+        x0, y0, x1, y1 = box_px
         image = np.empty_like(ground)
         # Around the box: the ground exposed straight into the frame (four bands, any empty).
         for rows, cols in (
@@ -327,6 +321,19 @@ class CameraRenderer:
                 cv2.fillPoly(box, [local], colour, cv2.LINE_AA, _SHIFT_BITS)
         cv2.addWeighted(box, gain, noise[y0:y1, x0:x1], 1.0, offset, dst=box)
         return image
+
+    def _fills_box(self, fills: list[_Fill]) -> tuple[int, int, int, int] | None:
+        """(x0, y0, x1, y1) in the frame holding every fill, or None when none reaches it."""
+        if not fills:
+            return None
+        h, w = self._shape
+        bx, by, bw, bh = cv2.boundingRect(np.concatenate([points for points, _, _ in fills]))
+        # Anti-aliased edges reach a pixel past a vertex: grow the box by two.
+        x0 = max(bx >> _SHIFT_BITS, 2) - 2
+        y0 = max(by >> _SHIFT_BITS, 2) - 2
+        x1 = min(((bx + bw - 1) >> _SHIFT_BITS) + 3, w)
+        y1 = min(((by + bh - 1) >> _SHIFT_BITS) + 3, h)
+        return None if x1 <= x0 or y1 <= y0 else (x0, y0, x1, y1)
 
     def _sky_polygon(self, R_wc: np.ndarray) -> np.ndarray | None:
         """The part of the image whose rays point upwards: the frame cut by the horizon."""

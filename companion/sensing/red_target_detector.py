@@ -89,6 +89,7 @@ class RedTargetDetector:
         c = self.config
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.kernel_px, c.kernel_px))
         self._pad_px = c.kernel_px + 2
+        self._cr_threshold = c.min_cr - 1  # THRESH_BINARY keeps values above it: Cr ≥ min_cr
         # Sampling holds only while the opening keeps blobs at least this many rows tall.
         self._row_step = max(1, min(_ROW_STEP, c.kernel_px))
         self._hsv_low = (0, c.min_saturation, c.min_value)
@@ -124,12 +125,11 @@ class RedTargetDetector:
         region = self._red_region(image)
         if region is None:
             return Detection(frame.t_s, False), Verdict.NO_RED
-        threshold = self.config.min_cr - 1
         x0, y0, x1, y1 = region
         roi = (slice(y0, y1), slice(x0, x1))
         ycrcb = cv2.cvtColor(image[roi], cv2.COLOR_BGR2YCrCb, dst=self._ycrcb[roi])
         cr = cv2.extractChannel(ycrcb, 1, dst=self._cr[roi])
-        cv2.threshold(cr, threshold, 255, cv2.THRESH_BINARY, dst=self._cr_mask[roi])
+        cv2.threshold(cr, self._cr_threshold, 255, cv2.THRESH_BINARY, dst=self._cr_mask[roi])
         hsv = cv2.cvtColor(image[roi], cv2.COLOR_BGR2HSV, dst=self._hsv[roi])
         low = cv2.inRange(hsv, self._hsv_low, self._hsv_low_top, dst=self._band_low[roi])
         high = cv2.inRange(hsv, self._hsv_high, self._hsv_high_top, dst=self._band_high[roi])
@@ -164,8 +164,9 @@ class RedTargetDetector:
         # Every third row: a view with three times the row step, which OpenCV reads in place.
         cv2.cvtColor(image[:: self._row_step], cv2.COLOR_BGR2YCrCb, dst=self._rows_ycrcb)
         cv2.extractChannel(self._rows_ycrcb, 1, dst=self._rows_cr)
-        threshold = self.config.min_cr - 1
-        cv2.threshold(self._rows_cr, threshold, 255, cv2.THRESH_BINARY, dst=self._rows_mask)
+        cv2.threshold(
+            self._rows_cr, self._cr_threshold, 255, cv2.THRESH_BINARY, dst=self._rows_mask
+        )
         x, y, bw, bh = cv2.boundingRect(self._rows_mask)
         if bw == 0:
             return None
