@@ -50,6 +50,9 @@ class VehicleTelemetry:
     yaw_rad: float
     armed: bool = True
     landed: bool = False
+    flight_mode: str = ""
+    """The autopilot's mode as MAVSDK names it ("OFFBOARD", "POSCTL", "HOLD", "LAND",
+    "RETURN_TO_LAUNCH", ...); "" where no autopilot reports one."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -22,6 +22,9 @@ Rules, each for a reason:
 * the cleared UAV goes to the back of the queue if it reports ABORTED, or if
   it has not landed after ``landing_timeout_s`` of *safe* flag: while the flag
   is unsafe it must hold, and that is not its fault.
+* a UAV whose pilot has taken over (HANDED_OVER) leaves the queue: the
+  companion no longer flies it, so clearing it would block the pad for
+  ``landing_timeout_s`` for nobody. IDLE (running, not engaged) changes nothing.
 * status reports repeat every cycle, so every rule acts on a change of state
   and repeating a report changes nothing.
 """
@@ -107,6 +110,9 @@ class RoverCoordinator:
         elif phase is UavPhase.DONE and uav in self.queue.order:
             self.queue.release(uav)
             self._event(now_s, uav, "done without landing: leaves the queue")
+        elif phase is UavPhase.HANDED_OVER and uav in self.queue.order and uav not in self._on_pad:
+            self.queue.release(uav)
+            self._event(now_s, uav, "handed over to its pilot: leaves the queue")
         elif (
             phase is UavPhase.ABORTED
             and previous is not UavPhase.ABORTED

@@ -44,6 +44,9 @@ class LandingFlag:
     cleared_uav_id: int | None
     queue: tuple[int, ...] = ()
     seq: int = 0
+    engaged_uav_ids: tuple[int, ...] = ()
+    """UAVs the rover's operator has engaged (fleet engage); a companion acts on its id
+    appearing here, never on finding it already present when it starts."""
 
 
 class UavPhase(enum.Enum):
@@ -56,6 +59,8 @@ class UavPhase(enum.Enum):
     TAKING_OFF = "taking_off"
     ABORTED = "aborted"
     DONE = "done"
+    IDLE = "idle"  # the companion runs but is not engaged: it commands nothing
+    HANDED_OVER = "handed_over"  # the pilot took the vehicle: out of the schedule for good
 
 
 @dataclass(frozen=True, slots=True)
