@@ -194,16 +194,25 @@ for unit in "${units[@]}"; do
     install -m 0644 "$here/systemd/$unit" "$unit_dir/$unit"
 done
 install -m 0644 "$here/network/$network_file" "$network_dir/$network_file"
-for example in "$here"/etc/*.toml; do
-    [ -e "$example" ] || continue
-    install -m 0644 "$example" "$etc_dir/examples/$(basename "$example")"
+# The example configs ship inside the packages (companion/examples, rover_link/examples):
+# taken from the venv just installed, so /etc/coopland/examples is what this venv validates.
+mapfile -t example_dirs < <("$prefix/venv/bin/python" -c '
+import importlib.resources
+for package in ("companion", "rover_link"):
+    print(importlib.resources.files(package) / "examples")')
+[ ${#example_dirs[@]} -eq 2 ] || die "the installed venv has no example configs (broken install?)"
+for dir in "${example_dirs[@]}"; do
+    for example in "$dir"/*.toml; do
+        [ -e "$example" ] || continue
+        install -m 0644 "$example" "$etc_dir/examples/$(basename "$example")"
+    done
 done
 # The live configs: made once from the field example, then the operator's to edit.
 for service in rover companion; do
-    default="$here/etc/$service-field.toml"
+    default="$etc_dir/examples/$service-field.toml"
     if [ ! -e "$default" ]; then
-        default="$(find "$here/etc" -maxdepth 1 -name "$service-*.toml" ! -name '*emulator*' \
-            | sort | head -n 1)"
+        default="$(find "$etc_dir/examples" -maxdepth 1 -name "$service-*.toml" \
+            ! -name '*emulator*' | sort | head -n 1)"
     fi
     if [ -n "$default" ] && [ ! -e "$etc_dir/$service.toml" ]; then
         install -m 0640 -g "$gid" "$default" "$etc_dir/$service.toml"

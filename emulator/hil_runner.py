@@ -125,7 +125,7 @@ def companion_tables(
     camera_port: int | None,
     log: HilLog | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """The service config an integrator would write for this UAV (see deploy/etc/)."""
+    """The service config an integrator would write for this UAV (see companion/examples/)."""
     pc = pipeline_config(spec, scenario)
     limits = pc.controller.limits
     mission: dict[str, Any] = {

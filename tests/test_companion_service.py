@@ -95,9 +95,9 @@ async def fly(port: int, stop: asyncio.Event, **watchdog) -> tuple[FlightService
 
 
 def test_example_configs_validate_and_errors_name_every_bad_key(tmp_path):
-    config = load_service_config(ROOT / "deploy/etc/companion-emulator.toml")
+    config = load_service_config(ROOT / "companion/examples/companion-emulator.toml")
     assert config.camera is not None and config.camera.kind == "emulator-stream"
-    serial = (ROOT / "deploy/etc/companion-px4-serial.toml").read_text()
+    serial = (ROOT / "companion/examples/companion-px4-serial.toml").read_text()
     key = tmp_path / "link.key"
     key.write_text(KEY)
     path = tmp_path / "c.toml"
@@ -128,7 +128,7 @@ def test_check_config_exits_2_naming_the_key_and_0_when_good(tmp_path):
     assert result.returncode == 2
     assert "key 'mission.uav_id'" in result.stderr
     good = subprocess.run(
-        [*run, str(ROOT / "deploy/etc/companion-emulator.toml")],
+        [*run, str(ROOT / "companion/examples/companion-emulator.toml")],
         capture_output=True,
         text=True,
         timeout=30,

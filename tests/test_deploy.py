@@ -129,7 +129,13 @@ def test_install_twice_verify_then_uninstall_leaves_nothing_behind(
     for tool in ("rover-link", "companion"):
         assert os.access(staged_root / "opt/coopland/venv/bin" / tool, os.X_OK)
     assert (etc / "coopland/link.key").stat().st_mode & 0o777 == 0o640
-    assert (etc / "coopland/examples/rover-emulator.toml").is_file()
+    # The examples come from the installed packages (package data), not from the checkout.
+    shipped = [*(REPO / "companion/examples").glob("*.toml")]
+    shipped += [*(REPO / "rover_link/examples").glob("*.toml")]
+    assert {p.name for p in (etc / "coopland/examples").glob("*.toml")} == {p.name for p in shipped}
+    assert (etc / "coopland/companion.toml").read_text() == (
+        REPO / "companion/examples/companion-px4-serial.toml"
+    ).read_text()
 
     verify = _verify(staged_root, *UNITS)
     assert verify.returncode == 0 and not verify.stderr.strip(), verify.stderr
@@ -195,4 +201,4 @@ def test_units_run_as_the_sandboxed_service_user_with_health_watchdog() -> None:
 def test_can0_bitrate_matches_the_can_example() -> None:
     network = (DEPLOY / "network" / "80-coopland-can0.network").read_text()
     assert "BitRate=500K" in network
-    assert "bitrate = 500000" in (DEPLOY / "etc" / "rover-can.toml").read_text()
+    assert "bitrate = 500000" in (REPO / "rover_link" / "examples" / "rover-can.toml").read_text()

@@ -25,7 +25,7 @@ from rover_link.messages import RoverState
 from rover_link.rover_sources import RoverSource
 
 REPO = Path(__file__).resolve().parents[1]
-EXAMPLES = sorted((REPO / "deploy" / "etc").glob("rover-*.toml"))
+EXAMPLES = sorted((REPO / "rover_link" / "examples").glob("rover-*.toml"))
 KEY_HEX = "ab" * 32
 
 
@@ -66,7 +66,7 @@ def _drain(sock: socket.socket) -> list[str]:
 
 def _emulator_config(tmp_path: Path, peer_port: int) -> Path:
     """The shipped emulator example, moved onto ports the kernel picks (no clash with others)."""
-    text = (REPO / "deploy" / "etc" / "rover-emulator.toml").read_text()
+    text = (REPO / "rover_link" / "examples" / "rover-emulator.toml").read_text()
     text = text.replace('"127.0.0.1:47900"', '"127.0.0.1:0"')
     text = text.replace('"127.0.0.1:47800"', '"127.0.0.1:0"')
     text = text.replace('["127.0.0.1:47801", "127.0.0.1:47802"]', f'["127.0.0.1:{peer_port}"]')
