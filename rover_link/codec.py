@@ -3,11 +3,12 @@
 ``coopland.dbc`` is the single definition of the wire format (ids, bit
 positions, resolutions, the phase value table); this module only maps the
 ``messages.py`` dataclasses onto it with cantools. A LandingFlag travels as
-two frames and a RoverState as five, so the receiving side assembles whole
-messages from parts that carry the same sequence number and never mixes two
-samples. Freshness is judged on the receiver's own clock (time of receipt):
-the sender's timestamp rides along for the estimator, but the two clocks are
-not synchronised, so it cannot tell a receiver how old a message is.
+three frames (flag, queue, engaged UAVs) and a RoverState as five, so the
+receiving side assembles whole messages from parts that carry the same
+sequence number and never mixes two samples. Freshness is judged on the
+receiver's own clock (time of receipt): the sender's timestamp rides along
+for the estimator, but the two clocks are not synchronised, so it cannot tell
+a receiver how old a message is.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ DBC_PATH = Path(__file__).with_name("coopland.dbc")
 
 LANDING_FLAG_ID = 0x100
 LANDING_QUEUE_ID = 0x101
+LANDING_ENGAGE_ID = 0x102
+FLAG_PART_IDS = (LANDING_FLAG_ID, LANDING_QUEUE_ID, LANDING_ENGAGE_ID)
 UAV_STATUS_BASE_ID = 0x200
 MAX_UAV_ID = 0xFF
 MAX_QUEUE_IDS = 6
@@ -96,9 +99,12 @@ class FlagPart:
 
 
 @dataclass(frozen=True, slots=True)
-class QueuePart:
+class IdListPart:
+    """LandingQueue or LandingEngage (``frame_id`` says which): UAV ids tied to a flag's seq."""
+
+    frame_id: int
     flag_seq: int
-    queue: tuple[int, ...]
+    ids: tuple[int, ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,7 +114,7 @@ class RoverPart:
     signals: dict[str, float]
 
 
-Part = FlagPart | QueuePart | RoverPart | UavStatus
+Part = FlagPart | IdListPart | RoverPart | UavStatus
 
 
 class RoverLinkCodec:
@@ -117,7 +123,7 @@ class RoverLinkCodec:
     def __init__(self, dbc_path: Path = DBC_PATH) -> None:
         db = load_dbc(dbc_path)
         self._flag = db.get_message_by_frame_id(LANDING_FLAG_ID)
-        self._queue = db.get_message_by_frame_id(LANDING_QUEUE_ID)
+        self._id_lists = {i: db.get_message_by_frame_id(i) for i in FLAG_PART_IDS[1:]}
         self._status = db.get_message_by_frame_id(UAV_STATUS_BASE_ID)
         self._rover = {name: db.get_message_by_name(name) for name in ROVER_PARTS}
         choices = self._status.get_signal_by_name("Phase").choices or {}
@@ -136,12 +142,13 @@ class RoverLinkCodec:
         return Frame(message.frame_id if frame_id is None else frame_id, data)
 
     def encode_flag(self, flag: LandingFlag) -> list[Frame]:
-        """Two frames, LandingFlag then LandingQueue, tied together by the flag's seq."""
-        if len(flag.queue) > MAX_QUEUE_IDS:
-            raise ValueError(f"queue of {len(flag.queue)}; the DBC holds at most {MAX_QUEUE_IDS}")
-        ids = (*flag.queue, *([0] * (MAX_QUEUE_IDS - len(flag.queue))))
+        """LandingFlag, LandingQueue and LandingEngage, tied together by the flag's seq."""
+        for name, ids in (("queue", flag.queue), ("engaged ids", flag.engaged_uav_ids)):
+            if len(ids) > MAX_QUEUE_IDS:
+                raise ValueError(f"{name}: {len(ids)}; the DBC holds at most {MAX_QUEUE_IDS}")
         cleared = 0 if flag.cleared_uav_id is None else flag.cleared_uav_id
-        if not 0 <= cleared <= MAX_UAV_ID or any(not 1 <= i <= MAX_UAV_ID for i in flag.queue):
+        listed = (*flag.queue, *flag.engaged_uav_ids)
+        if not 0 <= cleared <= MAX_UAV_ID or any(not 1 <= i <= MAX_UAV_ID for i in listed):
             raise ValueError(f"UAV ids must be 1..{MAX_UAV_ID}: {flag}")
         flag_frame = self._encode(
             self._flag,
@@ -152,10 +159,15 @@ class RoverLinkCodec:
                 "TimestampMs": _timestamp_ms(flag.t_s),
             },
         )
-        queue_signals: dict[str, object] = {f"Id{k + 1}": uav for k, uav in enumerate(ids)}
-        queue_signals["FlagSeq"] = wrapped(flag.seq, QUEUE_FLAG_SEQ_BITS)
-        queue_signals["Count"] = len(flag.queue)
-        return [flag_frame, self._encode(self._queue, queue_signals)]
+        lists = ((LANDING_QUEUE_ID, flag.queue), (LANDING_ENGAGE_ID, flag.engaged_uav_ids))
+        return [flag_frame, *(self._encode_ids(i, flag.seq, ids) for i, ids in lists)]
+
+    def _encode_ids(self, frame_id: int, flag_seq: int, ids: tuple[int, ...]) -> Frame:
+        padded = (*ids, *([0] * (MAX_QUEUE_IDS - len(ids))))
+        signals: dict[str, object] = {f"Id{k + 1}": uav for k, uav in enumerate(padded)}
+        signals["FlagSeq"] = wrapped(flag_seq, QUEUE_FLAG_SEQ_BITS)
+        signals["Count"] = len(ids)
+        return self._encode(self._id_lists[frame_id], signals)
 
     def encode_rover_state(self, state: RoverState, seq: int) -> list[Frame]:
         """Five frames sharing ``seq``; raises ValueError if a value is outside the DBC's range."""
@@ -199,13 +211,14 @@ class RoverLinkCodec:
                 safe=bool(s["Safe"]),
                 cleared_uav_id=cleared or None,
             )
-        if frame_id == LANDING_QUEUE_ID:
-            s = self._signals(self._queue, frame)
+        if frame_id in self._id_lists:
+            message = self._id_lists[frame_id]
+            s = self._signals(message, frame)
             count = int(s["Count"])
             ids = tuple(int(s[f"Id{k + 1}"]) for k in range(MAX_QUEUE_IDS))
             if count > MAX_QUEUE_IDS or 0 in ids[:count] or any(ids[count:]):
-                raise FrameDecodeError(f"LandingQueue: inconsistent count {count} for ids {ids}")
-            return QueuePart(flag_seq=int(s["FlagSeq"]), queue=ids[:count])
+                raise FrameDecodeError(f"{message.name}: inconsistent count {count} for ids {ids}")
+            return IdListPart(frame_id, flag_seq=int(s["FlagSeq"]), ids=ids[:count])
         if frame_id in _ROVER_PART_BY_ID:
             name = _ROVER_PART_BY_ID[frame_id]
             s = self._signals(self._rover[name], frame)
@@ -313,8 +326,7 @@ class FrameAssembler:
         self.codec = codec if codec is not None else RoverLinkCodec()
         self.max_age_s = max_age_s
         self.stats = AssemblerStats()
-        self._flag: tuple[FlagPart, float] | None = None
-        self._queue: tuple[QueuePart, float] | None = None
+        self._flag_parts: dict[int, tuple[FlagPart | IdListPart, float]] = {}
         self._rover: _RoverAssembly | None = None
         self._flag_seq = SequenceFilter(FLAG_SEQ_BITS, max_age_s)
         self._rover_seq = SequenceFilter(ROVER_SEQ_BITS, max_age_s)
@@ -347,23 +359,25 @@ class FrameAssembler:
         self.stats.statuses += 1
         return status
 
-    def _on_flag_part(self, part: FlagPart | QueuePart, received_s: float) -> LandingFlag | None:
-        if isinstance(part, FlagPart):
-            if self._flag is not None:
-                self.stats.incomplete += 1
-            self._flag = (part, received_s)
-        else:
-            if self._queue is not None:
-                self.stats.incomplete += 1
-            self._queue = (part, received_s)
-        if self._flag is None or self._queue is None:
+    def _on_flag_part(self, part: FlagPart | IdListPart, received_s: float) -> LandingFlag | None:
+        frame_id = LANDING_FLAG_ID if isinstance(part, FlagPart) else part.frame_id
+        if frame_id in self._flag_parts:
+            self.stats.incomplete += 1
+        parts = self._flag_parts
+        parts[frame_id] = (part, received_s)
+        if len(parts) < len(FLAG_PART_IDS):
             return None
-        (flag, flag_s), (queue, queue_s) = self._flag, self._queue
-        if wrapped(flag.seq, QUEUE_FLAG_SEQ_BITS) != queue.flag_seq:
+        (flag, flag_s) = parts[LANDING_FLAG_ID]
+        (queue, queue_s), (engaged, engaged_s) = (parts[i] for i in FLAG_PART_IDS[1:])
+        assert isinstance(flag, FlagPart)
+        assert isinstance(queue, IdListPart) and isinstance(engaged, IdListPart)
+        seq8 = wrapped(flag.seq, QUEUE_FLAG_SEQ_BITS)
+        if queue.flag_seq != seq8 or engaged.flag_seq != seq8:
             return None
-        if abs(flag_s - queue_s) > self.max_age_s:
+        times = (flag_s, queue_s, engaged_s)
+        if max(times) - min(times) > self.max_age_s:
             return None
-        self._flag = self._queue = None
+        parts.clear()
         if not self._flag_seq.accept(flag.seq, received_s):
             self.stats.out_of_order += 1
             return None
@@ -372,8 +386,9 @@ class FrameAssembler:
             t_s=flag.t_s,
             safe=flag.safe,
             cleared_uav_id=flag.cleared_uav_id,
-            queue=queue.queue,
+            queue=queue.ids,
             seq=flag.seq,
+            engaged_uav_ids=engaged.ids,
         )
 
     def _on_rover_part(self, part: RoverPart, received_s: float) -> RoverState | None:

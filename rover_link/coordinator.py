@@ -27,6 +27,15 @@ Rules, each for a reason:
   ``landing_timeout_s`` for nobody. IDLE (running, not engaged) changes nothing.
 * status reports repeat every cycle, so every rule acts on a change of state
   and repeating a report changes nothing.
+* the operator engages UAVs (``engage``/``disengage``, the daemon's control
+  socket); the flag carries who is engaged, nobody by default. A UAV that
+  reports HANDED_OVER is disengaged: its pilot has it, and only a new engage
+  gives it back to its companion.
+* ``snapshot()`` is everything above that a restart must keep; a coordinator
+  built with ``restored=`` carries on from it (``coordinator_state``). Reports
+  that come in afterwards re-synchronise it through the same rules: a UAV that
+  left the pad while the daemon was down reports DONE and is released, a UAV
+  still descending keeps its clearance, and nobody who landed is cleared again.
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from rover_link.coordinator_state import CoordinatorState
 from rover_link.landing_policy import LandingSafetyPolicy, SafetyThresholds
 from rover_link.landing_queue import LandingQueue
 from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
@@ -55,6 +65,7 @@ class RoverCoordinator:
         uav_ids: Iterable[int],
         landing_timeout_s: float,
         rover_max_age_s: float = 0.5,
+        restored: CoordinatorState | None = None,
     ) -> None:
         ids = list(uav_ids)
         if len(set(ids)) != len(ids) or not ids:
@@ -71,12 +82,77 @@ class RoverCoordinator:
         self._policy_safe = False
         self._phase: dict[int, UavPhase] = {}
         self._on_pad: set[int] = set()
+        self._engaged: set[int] = set()
         self._cleared: int | None = None
         self._cleared_safe_s = 0.0
         self._last_tick_s: float | None = None
         self._last_safe = False
         self._seq = 0
         self._events: list[QueueEvent] = []
+        if restored is not None:
+            self._restore(restored)
+
+    def _restore(self, state: CoordinatorState) -> None:
+        """Carry on from ``state``; ids the config no longer lists are dropped, new ones queued."""
+        known = self._known
+
+        def keep(ids: tuple[int, ...]) -> tuple[int, ...]:
+            return tuple(u for u in ids if u in known)
+
+        waiting = keep(state.waiting)
+        new = sorted(known - set(state.uav_ids))
+        self.queue = LandingQueue(sorted(known), (*waiting, *new), keep(state.landed_order))
+        self._on_pad = set(keep(state.on_pad))
+        self._engaged = set(keep(state.engaged))
+        self._phase = {u: UavPhase(p) for u, p in state.phases if u in known}
+        self._cleared = self.queue.cleared
+        self._cleared_safe_s = state.cleared_safe_s if self._cleared in state.waiting[:1] else 0.0
+        self._seq = state.seq
+        if self._cleared is not None:
+            self._event(0.0, self._cleared, "still cleared to land (schedule restored)")
+
+    def snapshot(self) -> CoordinatorState:
+        """What a restarted coordinator needs to carry on (see ``coordinator_state``)."""
+        return CoordinatorState(
+            uav_ids=tuple(sorted(self._known)),
+            waiting=self.queue.order,
+            landed_order=tuple(self.queue.landed_order),
+            on_pad=tuple(sorted(self._on_pad)),
+            phases=tuple(sorted((u, p.value) for u, p in self._phase.items())),
+            engaged=tuple(sorted(self._engaged)),
+            cleared_safe_s=self._cleared_safe_s,
+            seq=self._seq,
+        )
+
+    # -- the operator ---------------------------------------------------------------------------
+
+    @property
+    def engaged(self) -> tuple[int, ...]:
+        return tuple(sorted(self._engaged))
+
+    def engage(self, uav_ids: Iterable[int], now_s: float) -> tuple[int, ...]:
+        """Engage these UAVs (fleet engage, issue 12.1); ValueError names any id not queued."""
+        ids = self._checked(uav_ids)
+        for uav in ids:
+            if uav not in self._engaged:
+                self._engaged.add(uav)
+                self._event(now_s, uav, "engaged by the operator")
+        return self.engaged
+
+    def disengage(self, uav_ids: Iterable[int], now_s: float) -> tuple[int, ...]:
+        ids = self._checked(uav_ids)
+        for uav in ids:
+            if uav in self._engaged:
+                self._engaged.discard(uav)
+                self._event(now_s, uav, "disengaged by the operator")
+        return self.engaged
+
+    def _checked(self, uav_ids: Iterable[int]) -> list[int]:
+        ids = list(uav_ids)
+        unknown = [u for u in ids if u not in self._known]
+        if unknown:
+            raise ValueError(f"UAV ids {unknown} are not in [queue] uav_ids {sorted(self._known)}")
+        return ids
 
     # -- inputs -------------------------------------------------------------------------------
 
@@ -95,6 +171,9 @@ class RoverCoordinator:
             return
         previous = self._phase.get(uav)
         self._phase[uav] = phase = status.phase
+        if phase is UavPhase.HANDED_OVER and uav in self._engaged:
+            self._engaged.discard(uav)
+            self._event(now_s, uav, "handed over to its pilot: disengaged")
         if phase is UavPhase.LANDED and uav not in self._on_pad:
             self._on_pad.add(uav)
             self.queue.landed(uav)
@@ -149,6 +228,7 @@ class RoverCoordinator:
             cleared_uav_id=self.queue.cleared,
             queue=self.queue.order,
             seq=self._seq,
+            engaged_uav_ids=self.engaged,
         )
 
     def rover_state(self, now_s: float) -> RoverState | None:

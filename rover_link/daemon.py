@@ -27,9 +27,24 @@ import signal
 import sys
 import time
 from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import replace
 
-from rover_link.codec import ROVER_SEQ_BITS, FrameAssembler, RoverLinkCodec, SequenceCounter
+from rover_link.codec import (
+    MAX_UAV_ID,
+    ROVER_SEQ_BITS,
+    FrameAssembler,
+    RoverLinkCodec,
+    SequenceCounter,
+)
+from rover_link.control_socket import ControlError, ControlServer, send_request
 from rover_link.coordinator import RoverCoordinator
+from rover_link.coordinator_state import (
+    CoordinatorState,
+    StateFileError,
+    load_state,
+    save_state,
+    set_aside,
+)
 from rover_link.daemon_config import (
     ConfigError,
     DaemonConfig,
@@ -79,6 +94,8 @@ class _Shell:
         self.health = ServiceHealth()
         self._last_sent_rover: RoverState | None = None
         self._send_failing = False
+        self._saved: CoordinatorState | None = None
+        self._save_failing = False
         now = asyncio.get_running_loop().time()
         self._came_round_s = dict.fromkeys(LOOPS, now)
         self._stalled: tuple[str, ...] = ()
@@ -107,6 +124,41 @@ class _Shell:
             if isinstance(message, UavStatus):
                 self.coordinator.on_status(message, now)
                 self._log_events()
+                self.keep_schedule()
+
+    def keep_schedule(self) -> None:
+        """Write the schedule to the state file when it changed (the timeout clock: per second).
+
+        Changes are rare (a clearance, a landing, an engage), so this writes a few
+        times per landing, never per cycle; a failing write is logged once and the
+        daemon carries on: the flag matters more than the file.
+        """
+        path = self.config.queue.state_file
+        if path is None:
+            return
+        state = self.coordinator.snapshot()
+        if self._saved is not None and _same_schedule(state, self._saved):
+            return
+        try:
+            save_state(path, state)
+        except OSError as exc:
+            if not self._save_failing:
+                log.error("schedule not saved to %s (logged once): %s", path, exc.strerror or exc)
+            self._save_failing = True
+            return
+        self._save_failing = False
+        self._saved = state
+
+    def on_control(self, command: str, uav_ids: tuple[int, ...]) -> tuple[int, ...]:
+        """An operator's request from the control socket; ValueError refuses it."""
+        now = self.clock()
+        if command == "engage":
+            self.coordinator.engage(uav_ids, now)
+        elif command == "disengage":
+            self.coordinator.disengage(uav_ids or self.coordinator.engaged, now)
+        self._log_events()
+        self.keep_schedule()
+        return self.coordinator.engaged
 
     async def follow_rover(self) -> None:
         while True:
@@ -132,6 +184,7 @@ class _Shell:
         now = self.clock()
         flag = self.coordinator.tick(now)
         self._log_events()
+        self.keep_schedule()
         frames = self.codec.encode_flag(flag)
         rover = self.coordinator.rover_state(now)
         if rover is not None and rover is not self._last_sent_rover:
@@ -170,6 +223,38 @@ class _Shell:
             log.info("uav %d: %s", event.uav_id, event.what)
 
 
+def _same_schedule(a: CoordinatorState, b: CoordinatorState) -> bool:
+    """Equal but for the flag's seq (rises every cycle) and the timeout clock's fraction."""
+    same_clock = int(a.cleared_safe_s) == int(b.cleared_safe_s)
+    return same_clock and replace(b, cleared_safe_s=a.cleared_safe_s, seq=a.seq) == a
+
+
+def restored_schedule(config: DaemonConfig) -> CoordinatorState | None:
+    """The schedule the last run left, or ``None`` (none kept, none yet, or set aside)."""
+    path = config.queue.state_file
+    if path is None:
+        return None
+    try:
+        state = load_state(path)
+    except StateFileError as exc:
+        try:
+            aside = set_aside(path)
+        except OSError:
+            log.error("schedule not restored: %s; starting afresh", exc)
+        else:
+            log.error("schedule not restored: %s; kept as %s, starting afresh", exc, aside)
+        return None
+    if state is not None:
+        log.info(
+            "schedule restored from %s: queue %s, landed %s, engaged %s",
+            path,
+            list(state.waiting),
+            list(state.landed_order),
+            list(state.engaged),
+        )
+    return state
+
+
 async def run_daemon(
     config: DaemonConfig,
     stop: asyncio.Event,
@@ -186,6 +271,7 @@ async def run_daemon(
         config.queue.uav_ids,
         config.queue.landing_timeout_s,
         rover_max_age_s=config.rover.max_age_s,
+        restored=restored_schedule(config),
     )
     link = await transport_class(config.link.transport).open(config.link.settings)
     try:
@@ -194,6 +280,15 @@ async def run_daemon(
         await link.close()
         raise
     shell = _Shell(config, coordinator, link, source, clock)
+    control: ControlServer | None = None
+    if config.control.socket is not None:
+        control = ControlServer(config.control.socket, shell.on_control)
+        try:
+            await control.start()
+        except OSError as exc:
+            await source.close()
+            await link.close()
+            raise TransportError(f"control socket {config.control.socket}: {exc}") from exc
     tasks = [
         asyncio.create_task(shell.hear_uavs(), name="hear-uavs"),
         asyncio.create_task(shell.follow_rover(), name="follow-rover"),
@@ -225,6 +320,8 @@ async def run_daemon(
             for t in [stopper, *tasks]
             if t.done()
         ]
+        if control is not None:
+            await control.close()
         with contextlib.suppress(TransportError, OSError):
             await asyncio.wait_for(source.close(), SHUTDOWN_TIMEOUT_S)
         with contextlib.suppress(TransportError, OSError):
@@ -282,6 +379,28 @@ def daemon_command(path: str) -> int:
     return 0
 
 
+def control_command(path: str, command: str, uav_ids: Sequence[int]) -> int:
+    """``engage`` / ``disengage`` / ``engaged``: ask the running daemon over its control socket."""
+    config = _load(path)
+    if config is None:
+        return EXIT_BAD_CONFIG
+    if config.control.socket is None:
+        log.error("%s: no [control] socket: this daemon takes no operator commands", path)
+        return EXIT_BAD_CONFIG
+    unknown = sorted(set(uav_ids) - set(config.queue.uav_ids))
+    if unknown:
+        known = list(config.queue.uav_ids)
+        log.error("%s: UAV ids %s are not in [queue] uav_ids %s", path, unknown, known)
+        return EXIT_BAD_CONFIG
+    try:
+        engaged = send_request(config.control.socket, command, uav_ids)
+    except ControlError as exc:
+        log.error("rover-link %s: %s", command, exc)
+        return EXIT_FAILED
+    print(f"engaged: {' '.join(map(str, engaged)) if engaged else 'nobody'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rover-link", description="coopland rover daemon (SPEC §5.2)"
@@ -293,17 +412,34 @@ def build_parser() -> argparse.ArgumentParser:
     for name, text in (
         ("daemon", "run the rover daemon (the systemd service)"),
         ("check-config", "validate a config file and exit: 0 good, 2 bad"),
+        ("engage", "engage these UAVs (the rover's flag tells them; their companions fly)"),
+        ("disengage", "disengage these UAVs (without ids: every engaged UAV)"),
+        ("engaged", "print who is engaged"),
     ):
         command = sub.add_parser(name, help=text, description=text)
         command.add_argument("--config", required=True, help="the daemon's TOML config")
         command.add_argument(
             "--log-level", default=argparse.SUPPRESS, choices=LOG_LEVELS, help=argparse.SUPPRESS
         )
+        if name in ("engage", "disengage"):
+            command.add_argument(
+                "uav_ids",
+                nargs="+" if name == "engage" else "*",
+                type=_uav_id,
+                metavar="UAV_ID",
+                help="UAV ids of [queue] uav_ids",
+            )
     return parser
 
 
+def _uav_id(text: str) -> int:
+    if not text.isdigit() or not 1 <= int(text) <= MAX_UAV_ID:
+        raise argparse.ArgumentTypeError(f"expected a UAV id in 1..{MAX_UAV_ID}, got {text!r}")
+    return int(text)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``rover-link {daemon,check-config} --config FILE``; returns the exit status."""
+    """``rover-link COMMAND --config FILE [UAV_ID...]``; returns the exit status."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -312,6 +448,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging(args.log_level)
     if args.command == "check-config":
         return check_config_command(args.config)
+    if args.command in ("engage", "disengage", "engaged"):
+        command = "status" if args.command == "engaged" else args.command
+        return control_command(args.config, command, getattr(args, "uav_ids", ()))
     return daemon_command(args.config)
 
 

@@ -28,6 +28,7 @@ ROVER_SOURCES = ("mavlink", "udp-state")
 LINK_TRANSPORTS = ("can", "udp", "serial")
 LANDING_POLICIES = ("always", "straight-only")
 ROVER_SENDER_ID = 0
+MAX_SOCKET_PATH = 107
 
 
 class ConfigError(ValueError):
@@ -64,6 +65,15 @@ class RoverSettings:
 class QueueSettings:
     uav_ids: tuple[int, ...]
     landing_timeout_s: float
+    state_file: Path | None = None
+    """Where the schedule survives a restart (the unit's StateDirectory); None: not kept."""
+
+
+@dataclass(frozen=True)
+class ControlSettings:
+    """``[control]``: the operator's local socket (``rover-link engage``); None: no socket."""
+
+    socket: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -81,6 +91,7 @@ class DaemonConfig:
     link: LinkSettings
     rate_hz: float
     source_path: str
+    control: ControlSettings = ControlSettings()
 
 
 class ConfigTable:
@@ -97,7 +108,7 @@ class ConfigTable:
         return f"{self.prefix}.{name}" if self.prefix else name
 
     def error(self, name: str, expected: str, got: Any = None) -> None:
-        tail = f"expected {expected}" if got is None else f"expected {expected}, got {got!r}"
+        tail = f"expected {expected}" if got is None else f"expected {expected}, got {_brief(got)}"
         self.errors.append(f"{self.path}: key '{self.key(name)}': {tail}")
 
     def _get(self, name: str, required: bool) -> Any:
@@ -190,11 +201,27 @@ class ConfigTable:
             self.error(name, '"host:port" with a port in 1..65535 (0 only to bind)', value)
         return parsed
 
-    def close(self, known: tuple[str, ...]) -> None:
-        """Refuse keys nobody read: a misspelt key must not silently fall back to a default."""
-        for name in sorted(set(self.data) - self.used):
-            if name not in known:
-                self.error(name, "no such key (known: " + ", ".join(known) + ")", self.data[name])
+    def close(self, known: tuple[str, ...] = ()) -> None:
+        """Refuse keys nobody read: a misspelt key must not silently fall back to a default.
+
+        The keys the table takes are those read from it plus ``known`` (keys of
+        other variants, e.g. another transport's), so the message lists them all.
+        """
+        takes = sorted(self.used | set(known))
+        listed = ", ".join(takes) if takes else "none: this table takes no keys"
+        for name in sorted(set(self.data) - set(takes)):
+            self.error(name, f"no such key (known: {listed})", self.data[name])
+
+
+def _brief(value: Any) -> str:
+    """A value as the one-line message shows it: a table or a long list is not printed whole."""
+    if isinstance(value, dict):
+        return "a table"
+    try:
+        text = repr(value)
+    except RecursionError:  # an array nested thousands deep
+        text = "a deeply nested array"
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _parse_address(value: Any) -> Address | None:
@@ -235,13 +262,20 @@ def _key(table: ConfigTable, config_dir: Path) -> bytes:
     return key
 
 
-def _counter_file(table: ConfigTable, config_dir: Path) -> Path | None:
-    if "counter_file" not in table.data:
-        table.used.add("counter_file")
+def _state_path(table: ConfigTable, name: str, config_dir: Path) -> Path | None:
+    """An optional path the service writes (its directory may not exist yet at check time:
+    systemd creates StateDirectory= and RuntimeDirectory= only when it starts the unit)."""
+    if name not in table.data:
+        table.used.add(name)
         return None
-    # Its directory may not exist yet at check time (systemd's StateDirectory=): opening decides.
-    text = table.text("counter_file", None)
+    text = table.text(name, None)
+    if not text:
+        return None
     return Path(text) if Path(text).is_absolute() else config_dir / text
+
+
+def _counter_file(table: ConfigTable, config_dir: Path) -> Path | None:
+    return _state_path(table, "counter_file", config_dir)
 
 
 _LINK_KEYS = {
@@ -352,7 +386,7 @@ def _landing(t: ConfigTable) -> SafetyThresholds:
     return thresholds
 
 
-def _queue(t: ConfigTable) -> QueueSettings:
+def _queue(t: ConfigTable, config_dir: Path) -> QueueSettings:
     value = t._get("uav_ids", True)
     ids: tuple[int, ...] = ()
     if value is not None:
@@ -368,8 +402,9 @@ def _queue(t: ConfigTable) -> QueueSettings:
         else:
             t.error("uav_ids", f"1 to {MAX_QUEUE_IDS} distinct UAV ids in 1..{MAX_UAV_ID}", value)
     timeout = t.number("landing_timeout_s", None, 0.0, low_open=True)
+    state_file = _state_path(t, "state_file", config_dir)
     t.close(())
-    return QueueSettings(uav_ids=ids, landing_timeout_s=timeout)
+    return QueueSettings(uav_ids=ids, landing_timeout_s=timeout, state_file=state_file)
 
 
 def parse_config(data: Mapping[str, Any], source: str, config_dir: Path) -> DaemonConfig:
@@ -380,10 +415,15 @@ def parse_config(data: Mapping[str, Any], source: str, config_dir: Path) -> Daem
     link_key = link.settings.key if isinstance(link.settings, UdpSettings | SerialSettings) else b""
     rover = _rover(top.table("rover"), link_key, config_dir)
     landing = _landing(top.table("landing", required=False))
-    queue = _queue(top.table("queue"))
+    queue = _queue(top.table("queue"), config_dir)
     broadcast = top.table("broadcast", required=False)
     rate_hz = broadcast.number("rate_hz", 10.0, 0.0, low_open=True, high=100.0)
     broadcast.close(())
+    control_table = top.table("control", required=False)
+    control = ControlSettings(socket=_state_path(control_table, "socket", config_dir))
+    control_table.close(())
+    if control.socket is not None and len(str(control.socket).encode()) > MAX_SOCKET_PATH:
+        control_table.error("socket", f"a path of at most {MAX_SOCKET_PATH} bytes (AF_UNIX)")
     top.close(())
     if (
         link.transport == "udp"
@@ -395,7 +435,7 @@ def parse_config(data: Mapping[str, Any], source: str, config_dir: Path) -> Daem
         top.error("rover.bind", "an address other than link.bind", f"{link.settings.bind}")
     if errors:
         raise ConfigError(errors)
-    return DaemonConfig(rover, landing, queue, link, rate_hz, source)
+    return DaemonConfig(rover, landing, queue, link, rate_hz, source, control)
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -13,9 +13,15 @@ from __future__ import annotations
 
 
 class LandingQueue:
-    def __init__(self, uav_ids: list[int]) -> None:
-        self._waiting: list[int] = sorted(uav_ids)
-        self.landed_order: list[int] = []
+    def __init__(
+        self,
+        uav_ids: list[int],
+        waiting: tuple[int, ...] | None = None,
+        landed_order: tuple[int, ...] = (),
+    ) -> None:
+        """A fresh queue in ascending id order, or one restored (``waiting``, ``landed_order``)."""
+        self._waiting: list[int] = sorted(uav_ids) if waiting is None else list(waiting)
+        self.landed_order: list[int] = list(landed_order)
 
     @property
     def cleared(self) -> int | None:

@@ -6,6 +6,7 @@ import random
 import pytest
 
 from rover_link.codec import (
+    LANDING_ENGAGE_ID,
     LANDING_FLAG_ID,
     LANDING_QUEUE_ID,
     ROVER_PARTS,
@@ -79,11 +80,17 @@ def test_phase_value_table_names_every_uav_phase():
         LandingFlag(t_s=1.0, safe=True, cleared_uav_id=1, queue=(1, 2), seq=7),
         LandingFlag(t_s=0.0, safe=False, cleared_uav_id=None, queue=(), seq=0),
         LandingFlag(t_s=3.25, safe=True, cleared_uav_id=255, queue=(255, 9, 8, 7, 6, 5), seq=65535),
+        LandingFlag(1.0, True, 2, (2, 1), seq=9, engaged_uav_ids=(1, 2)),
+        LandingFlag(1.0, False, None, (), seq=9, engaged_uav_ids=(1, 2, 3, 4, 5, 255)),
     ],
 )
 def test_landing_flag_round_trips(flag):
     frames = CODEC.encode_flag(flag)
-    assert [f.arbitration_id for f in frames] == [LANDING_FLAG_ID, LANDING_QUEUE_ID]
+    assert [f.arbitration_id for f in frames] == [
+        LANDING_FLAG_ID,
+        LANDING_QUEUE_ID,
+        LANDING_ENGAGE_ID,
+    ]
     (decoded,), _ = _assemble(frames)
     assert decoded == flag
 
@@ -97,6 +104,12 @@ def test_landing_flag_seq_and_timestamp_wrap_on_the_wire():
 
 def test_queue_longer_than_the_dbc_holds_is_refused():
     flag = LandingFlag(t_s=0.0, safe=True, cleared_uav_id=1, queue=(1, 2, 3, 4, 5, 6, 7))
+    with pytest.raises(ValueError, match="at most 6"):
+        CODEC.encode_flag(flag)
+
+
+def test_more_engaged_uavs_than_the_dbc_holds_are_refused():
+    flag = LandingFlag(0.0, True, 1, (1,), engaged_uav_ids=(1, 2, 3, 4, 5, 6, 7))
     with pytest.raises(ValueError, match="at most 6"):
         CODEC.encode_flag(flag)
 
@@ -223,8 +236,9 @@ def test_flag_needs_its_own_queue_frame():
     flag_1 = CODEC.encode_flag(LandingFlag(1.0, True, 1, (1, 2), seq=1))
     flag_2 = CODEC.encode_flag(LandingFlag(1.1, False, 2, (2,), seq=2))
     assert _assemble([flag_1[0]])[0] == []
-    assert _assemble([flag_1[0], flag_2[1]])[0] == []
-    decoded, _ = _assemble([flag_1[0], flag_2[0], flag_2[1]])
+    assert _assemble([flag_1[0], flag_2[1], flag_2[2]])[0] == []
+    assert _assemble([flag_1[0], flag_1[1], flag_2[2]])[0] == []
+    decoded, _ = _assemble([flag_1[0], flag_2[0], flag_2[1], flag_2[2]])
     assert decoded == [LandingFlag(1.1, False, 2, (2,), seq=2)]
 
 

@@ -7,6 +7,7 @@ import pytest
 from emulator.rover_motion import RoverMotion
 from emulator.scenario import RoverSpec, WaypointPath
 from rover_link.coordinator import RoverCoordinator
+from rover_link.coordinator_state import CoordinatorState
 from rover_link.landing_policy import SafetyThresholds
 from rover_link.landing_queue import LandingQueue
 from rover_link.messages import RoverState, UavPhase, UavStatus
@@ -181,3 +182,91 @@ def test_queue_reorders_keep_everyone_once():
     assert queue.order == (1, 2, 3)
     queue.send_to_back(9)
     assert queue.order == (1, 2, 3)
+
+
+# -- engage (issue 12.1) and restarts (issue 12.6) ----------------------------------------------
+
+
+def test_nobody_is_engaged_until_the_operator_says_so_and_a_handover_disengages():
+    run = _Run(RoverCoordinator(ALWAYS, [1, 2], landing_timeout_s=30))
+    assert run.step().engaged_uav_ids == ()
+    run.c.engage([2, 1], run.t)
+    assert run.step().engaged_uav_ids == (1, 2)
+    assert run.report(1, UavPhase.HANDED_OVER).engaged_uav_ids == (2,)
+    run.c.disengage([2], run.t)
+    assert run.step().engaged_uav_ids == ()
+    with pytest.raises(ValueError, match=r"\[7\] are not in \[queue\] uav_ids"):
+        run.c.engage([7], run.t)
+
+
+def _restarted(coordinator, ids=(1, 2)):
+    """A new coordinator from the old one's snapshot, through its JSON as the daemon stores it."""
+    state = CoordinatorState.from_json(coordinator.snapshot().to_json())
+    return RoverCoordinator(ALWAYS, ids, landing_timeout_s=30, restored=state)
+
+
+def test_a_restart_never_clears_again_a_uav_that_landed_and_left():
+    run = _Run(RoverCoordinator(ALWAYS, [1, 2], landing_timeout_s=30))
+    run.c.engage([1, 2], run.t)
+    run.step()
+    run.report(1, UavPhase.LANDED)
+    run.report(1, UavPhase.DONE)
+    run.report(2, UavPhase.LANDING)  # mid-descent when the daemon dies
+    restarted = _Run(_restarted(run.c))
+    restarted.t = run.t + 3.0
+    flag = restarted.step()  # UAV 1 reached its goal and is silent; UAV 2 not heard yet
+    assert (flag.cleared_uav_id, flag.queue, flag.engaged_uav_ids) == (2, (2,), (1, 2))
+    assert flag.seq > run.flag.seq
+    assert restarted.c.queue.landed_order == [1]
+
+
+def test_a_restart_resynchronises_from_the_reports_that_follow():
+    run = _Run(RoverCoordinator(ALWAYS, [1, 2], landing_timeout_s=30))
+    run.step()
+    run.report(1, UavPhase.LANDED)  # on the pad when the daemon dies ...
+    restarted = _Run(_restarted(run.c))
+    restarted.t = run.t
+    assert restarted.step().cleared_uav_id == 1
+    assert restarted.report(1, UavPhase.LANDED).cleared_uav_id == 1  # ... no second landing
+    assert restarted.c.queue.landed_order == [1]
+    flag = restarted.report(1, UavPhase.DONE)  # ... and it left while the daemon was down
+    assert (flag.cleared_uav_id, flag.queue) == (2, (2,))
+
+
+def test_a_restored_schedule_keeps_the_landing_timeout_clock():
+    run = _Run(RoverCoordinator(ALWAYS, [1, 2], landing_timeout_s=30))
+    run.step(20.0)
+    restarted = _Run(_restarted(run.c))
+    restarted.t = run.t
+    assert restarted.step(9.0).cleared_uav_id == 1
+    assert restarted.step(1.5).cleared_uav_id == 2  # 30 s of safe flag in all
+
+
+def test_a_restored_schedule_follows_a_changed_fleet():
+    run = _Run(RoverCoordinator(ALWAYS, [1, 2], landing_timeout_s=30))
+    run.c.engage([2], run.t)
+    run.step()
+    restarted = _Run(_restarted(run.c, ids=(2, 3)))
+    flag = restarted.step()
+    assert (flag.cleared_uav_id, flag.queue, flag.engaged_uav_ids) == (2, (2, 3), (2,))
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "",
+        "[]",
+        '{"version": 2}',
+        '{"version": 1, "uav_ids": [1], "waiting": [9], "landed_order": [], "on_pad": [],'
+        ' "engaged": [], "phases": {}, "cleared_safe_s": 0, "seq": 0}',
+        '{"version": 1, "uav_ids": [1], "waiting": [1], "landed_order": [], "on_pad": [],'
+        ' "engaged": [], "phases": {"1": "flying"}, "cleared_safe_s": 0, "seq": 0}',
+        '{"version": 1, "uav_ids": [1], "waiting": [1], "landed_order": [], "on_pad": [],'
+        ' "engaged": [], "phases": {}, "cleared_safe_s": -1, "seq": 0}',
+        "[" * 5000,
+    ],
+)
+def test_a_state_that_is_not_a_schedule_is_refused_in_one_line(text):
+    with pytest.raises(ValueError) as caught:
+        CoordinatorState.from_json(text)
+    assert "\n" not in str(caught.value)

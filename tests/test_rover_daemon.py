@@ -9,10 +9,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
+import shutil
 import signal
 import socket
+import stat
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -53,6 +56,17 @@ def notify_socket(tmp_path: Path) -> Iterator[socket.socket]:
         yield sock
     finally:
         sock.close()
+
+
+def _stop(process: subprocess.Popen[str]) -> str:
+    """Kill the daemon if a test left it running; its stderr."""
+    if process.poll() is None:
+        process.kill()
+        process.wait(timeout=10)
+    stderr = process.stderr.read() if process.stderr else ""
+    if process.stderr:
+        process.stderr.close()
+    return stderr
 
 
 def _drain(sock: socket.socket) -> list[str]:
@@ -157,12 +171,7 @@ def test_daemon_reports_ready_feeds_watchdog_and_broadcasts(tmp_path: Path) -> N
             process.send_signal(signal.SIGTERM)
             assert process.wait(timeout=10) == 0
         finally:
-            if process.poll() is None:
-                process.kill()
-                process.wait(timeout=10)
-            stderr = process.stderr.read() if process.stderr else ""
-            if process.stderr:
-                process.stderr.close()
+            stderr = _stop(process)
         assert "STOPPING=1" in _drain(notify)
         assert "rover-link daemon: stopped" in stderr
 
@@ -237,3 +246,76 @@ async def test_a_stalled_loop_stops_the_watchdog_pings_until_it_recovers(
             await asyncio.wait_for(runner, 10.0)
         assert source.closed
         assert any(m == "STOPPING=1" for _, m in await collect(0.1))
+
+
+def _daemon_with_state(tmp_path: Path, run_dir: Path) -> Path:
+    """The emulator example plus a schedule file and the operator's control socket."""
+    config = _emulator_config(tmp_path, 9)
+    text = config.read_text().replace(
+        "landing_timeout_s = 60",
+        f'landing_timeout_s = 60\nstate_file = "{tmp_path / "schedule.json"}"',
+    )
+    config.write_text(text + f'\n[control]\nsocket = "{run_dir / "control.sock"}"\n')
+    return config
+
+
+def _wait_until_listening(path: Path, timeout_s: float = 10.0) -> None:
+    """Until a connect succeeds (a killed daemon leaves its socket file behind)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+            try:
+                probe.connect(str(path))
+                return
+            except OSError:
+                assert time.monotonic() < deadline, f"{path}: nobody listening"
+        time.sleep(0.05)
+
+
+def test_engage_over_the_control_socket_survives_a_killed_daemon(tmp_path: Path) -> None:
+    run_dir = Path(tempfile.mkdtemp(prefix="cl-", dir="/tmp"))  # AF_UNIX paths end at 108 bytes
+    try:
+        config = _daemon_with_state(tmp_path, run_dir)
+        sock = run_dir / "control.sock"
+        refused = _run_cli("engage", "--config", str(config), "1")
+        assert (refused.returncode, refused.stdout) == (1, "")
+        assert "no such socket (is the rover daemon running?)" in refused.stderr
+        for attempt in range(2):
+            process = subprocess.Popen(
+                [sys.executable, "-m", "rover_link", "daemon", "--config", str(config)],
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            try:
+                _wait_until_listening(sock)
+                assert stat.S_IMODE(sock.stat().st_mode) == 0o660
+                if attempt == 0:
+                    engaged = _run_cli("engage", "--config", str(config), "2", "1")
+                    assert (engaged.returncode, engaged.stdout) == (0, "engaged: 1 2\n")
+                    unknown = _run_cli("engage", "--config", str(config), "7")
+                    assert unknown.returncode == 2
+                    assert "UAV ids [7] are not in [queue] uav_ids [1, 2]" in unknown.stderr
+                    process.kill()  # no clean shutdown: the schedule must already be on disk
+                    process.wait(timeout=10)
+                    continue
+                shown = _run_cli("engaged", "--config", str(config))
+                assert (shown.returncode, shown.stdout) == (0, "engaged: 1 2\n")
+                off = _run_cli("disengage", "--config", str(config))
+                assert (off.returncode, off.stdout) == (0, "engaged: nobody\n")
+                process.send_signal(signal.SIGTERM)
+                assert process.wait(timeout=10) == 0
+            finally:
+                stderr = _stop(process)
+        assert "schedule restored from" in stderr and "engaged [1, 2]" in stderr
+        assert not sock.exists()
+    finally:
+        shutil.rmtree(run_dir, ignore_errors=True)
+
+
+def test_an_unreadable_schedule_is_set_aside_and_the_daemon_starts_afresh(tmp_path: Path) -> None:
+    config = load_config(_daemon_with_state(tmp_path, tmp_path))
+    assert config.queue.state_file is not None
+    config.queue.state_file.write_text('{"version": 1, "uav_ids": "all"}')
+    assert daemon.restored_schedule(config) is None
+    assert not config.queue.state_file.exists()
+    assert config.queue.state_file.with_name("schedule.json.corrupt").exists()
