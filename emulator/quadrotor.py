@@ -7,19 +7,41 @@ tilt and in rate; thrust through a first-order motor lag and mapped to force
 through the hover-thrust value (thrust = hover_thrust holds the weight); then
 a point mass with linear drag against the air (so wind pushes it). Frames:
 world z up, body FLU (see ``companion.messages``).
+
+The field profile (``emulator.realism``, SPEC §5.6) adds what a real
+airframe does on top: the attitude loop acts on a setpoint ``attitude_delay_s``
+old (the link, the mixer, the ESCs), the thrust that holds the weight grows
+as the battery sags (``hover_thrust_drift`` over ``hover_thrust_drift_period_s``),
+and within a few rotor radii of a surface the rotors push harder (ground
+effect, Cheeseman & Bennett 1955: T_IGE / T_OGE = 1 / (1 − (r / 4z)²)).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from companion.messages import AttitudeSetpoint, VehicleTelemetry
+from emulator.realism.spec import IDEAL, RealismSpec
 from emulator.scenario import VehicleSpec
 
 GRAVITY_MPS2 = 9.80665
+GROUND_EFFECT_MIN_HEIGHT_PER_RADIUS = 0.5
+"""Below z = r/2 the ground-effect formula is held at its value there (×4/3): Cheeseman and
+Bennett's image-rotor model is validated down to about half a radius, and below it the
+formula's pole at z = r/4 is no physics (the skids touch first)."""
+
+
+def ground_effect_factor(rotor_radius_m: float, height_m: float) -> float:
+    """Thrust in ground effect over thrust out of it: 1 / (1 − (r / 4z)²), z held ≥ r/2."""
+    if rotor_radius_m <= 0.0:
+        return 1.0
+    z = max(height_m, GROUND_EFFECT_MIN_HEIGHT_PER_RADIUS * rotor_radius_m)
+    ratio = rotor_radius_m / (4.0 * z)
+    return 1.0 / (1.0 - ratio * ratio)
 
 
 def wrap_angle(angle_rad: float) -> float:
@@ -56,9 +78,15 @@ class QuadrotorState:
 class PointMassQuadrotor:
     """One emulated airframe; ``step`` advances it by one physics step."""
 
-    def __init__(self, spec: VehicleSpec, state: QuadrotorState) -> None:
+    def __init__(
+        self, spec: VehicleSpec, state: QuadrotorState, realism: RealismSpec = IDEAL
+    ) -> None:
         self.spec = spec
         self.state = state
+        self.realism = realism
+        self.t_s = 0.0
+        self._delayed: deque[tuple[float, AttitudeSetpoint]] = deque()
+        self._active: AttitudeSetpoint | None = None
         self._max_tilt_rad = math.radians(spec.max_tilt_deg)
         self._max_tilt_rate_radps = math.radians(spec.max_tilt_rate_dps)
         self._max_yaw_rate_radps = math.radians(spec.max_yaw_rate_dps)
@@ -67,9 +95,45 @@ class PointMassQuadrotor:
         rate = max(-max_rate, min(max_rate, (target - current) / self.spec.attitude_tau_s))
         return current + rate * dt_s
 
-    def step(self, setpoint: AttitudeSetpoint, wind_mps: np.ndarray, dt_s: float) -> None:
-        """Advance by ``dt_s`` under ``setpoint`` in air moving at ``wind_mps`` (3-vector)."""
+    def hover_thrust_now(self) -> float:
+        """The normalised thrust that holds the weight now (it grows as the battery sags)."""
+        r = self.realism
+        if r.hover_thrust_drift == 0.0:
+            return self.spec.hover_thrust
+        return self.spec.hover_thrust * (
+            1.0 + r.hover_thrust_drift * self.t_s / r.hover_thrust_drift_period_s
+        )
+
+    def _delay(self, setpoint: AttitudeSetpoint) -> AttitudeSetpoint:
+        """The setpoint the attitude loop acts on now: the newest one at least the delay old."""
+        queue = self._delayed
+        if self._active is None:  # before the first setpoint arrives: hold what it has
+            st = self.state
+            self._active = AttitudeSetpoint(
+                self.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, 0.0, st.thrust
+            )
+        if not queue or queue[-1][1] is not setpoint:
+            queue.append((self.t_s, setpoint))
+        due = self.t_s - self.realism.attitude_delay_s + 1e-9
+        while queue and queue[0][0] <= due:
+            self._active = queue.popleft()[1]
+        return self._active
+
+    def step(
+        self,
+        setpoint: AttitudeSetpoint,
+        wind_mps: np.ndarray,
+        dt_s: float,
+        height_above_surface_m: float | None = None,
+    ) -> None:
+        """Advance by ``dt_s`` under ``setpoint`` in air moving at ``wind_mps`` (3-vector).
+
+        ``height_above_surface_m`` (the pad's or the ground's, whichever is
+        below) is needed only for ground effect, and only near a surface.
+        """
         s, spec = self.state, self.spec
+        if self.realism.attitude_delay_s > 0.0:
+            setpoint = self._delay(setpoint)
         roll_sp = max(-self._max_tilt_rad, min(self._max_tilt_rad, setpoint.roll_rad))
         pitch_sp = max(-self._max_tilt_rad, min(self._max_tilt_rad, setpoint.pitch_rad))
         s.roll_rad = self._follow(s.roll_rad, roll_sp, self._max_tilt_rate_radps, dt_s)
@@ -83,7 +147,11 @@ class PointMassQuadrotor:
 
         # Element by element in the same order as the vector form (so the same bits),
         # without building small numpy arrays 200 times a second.
-        specific_force = s.thrust / spec.hover_thrust * GRAVITY_MPS2
+        specific_force = s.thrust / self.hover_thrust_now() * GRAVITY_MPS2
+        if height_above_surface_m is not None:
+            specific_force *= ground_effect_factor(
+                self.realism.rotor_radius_m, height_above_surface_m
+            )
         zx, zy, zz = body_z_axis_tuple(s.roll_rad, s.pitch_rad, s.yaw_rad)
         drag = spec.drag_per_s
         vx, vy, vz = s.velocity_mps.tolist()
@@ -95,6 +163,7 @@ class PointMassQuadrotor:
         px, py, pz = s.position_m.tolist()
         s.velocity_mps = np.array([vx, vy, vz])
         s.position_m = np.array([px + vx * dt_s, py + vy * dt_s, pz + vz * dt_s])
+        self.t_s += dt_s
 
     def rest_on(self, surface_z_m: float, surface_velocity_mps: np.ndarray) -> None:
         """Sit on a surface (ground or pad): carried with it, motors idle."""

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from emulator.realism.spec import RealismSpec
+
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
@@ -168,5 +170,6 @@ class Scenario:
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     vehicle: VehicleSpec = field(default_factory=VehicleSpec)
     sim: SimSpec = field(default_factory=SimSpec)
+    realism: RealismSpec = field(default_factory=RealismSpec)
     description: str = ""
     source_path: str = ""

@@ -17,6 +17,7 @@ from itertools import pairwise
 from pathlib import Path
 from typing import Any, TypeVar
 
+from emulator.realism import parse_realism
 from emulator.scenario import (
     CameraSpec,
     DisturbanceSpec,
@@ -106,6 +107,7 @@ def parse_scenario(data: Mapping[str, Any], source: str) -> Scenario:
         disturbance=_flat(DisturbanceSpec, top.table("disturbance"), _DISTURBANCE),
         vehicle=_flat(VehicleSpec, top.table("vehicle"), _VEHICLE),
         sim=_sim(top.table("sim")),
+        realism=parse_realism(top.table("realism")),
         description=top.text("description", ""),
         source_path=source,
     )
@@ -124,6 +126,7 @@ _TOP_KEYS = (
     "disturbance",
     "vehicle",
     "sim",
+    "realism",
 )
 
 

@@ -55,3 +55,50 @@ def test_yaw_takes_the_short_way_round():
     quad.state.yaw_rad = math.radians(170)
     _fly(quad, AttitudeSetpoint(0, 0, 0, math.radians(-170), 0, SPEC.hover_thrust), 2.0)
     assert abs(math.degrees(quad.state.yaw_rad)) == pytest.approx(170, abs=0.5)
+
+
+# --- the field profile's airframe (SPEC §5.6) -------------------------------------------
+
+from emulator.quadrotor import ground_effect_factor  # noqa: E402
+from emulator.realism import FIELD  # noqa: E402
+
+
+def _field_quad() -> PointMassQuadrotor:
+    start = QuadrotorState(np.array([0.0, 0.0, 10.0]), np.zeros(3))
+    return PointMassQuadrotor(SPEC, start, FIELD)
+
+
+def test_the_attitude_loop_acts_only_after_its_delay():
+    quad = _field_quad()
+    setpoint = AttitudeSetpoint(0, 0, math.radians(10.0), 0, 0, SPEC.hover_thrust)
+    _fly(quad, setpoint, FIELD.attitude_delay_s - 0.005)
+    assert quad.state.pitch_rad == 0.0  # nothing yet: the setpoint is still in the pipe
+    _fly(quad, setpoint, 0.01)
+    assert quad.state.pitch_rad > 0.0
+    # After the delay, the same first-order lag as without it.
+    _fly(quad, setpoint, SPEC.attitude_tau_s - 0.005)
+    assert quad.state.pitch_rad / math.radians(10.0) == pytest.approx(1 - math.exp(-1), abs=0.03)
+
+
+def test_the_thrust_that_holds_the_weight_grows_ten_percent_in_ten_minutes():
+    quad = _field_quad()
+    assert quad.hover_thrust_now() == SPEC.hover_thrust
+    hold = AttitudeSetpoint(0, 0, 0, 0, 0, SPEC.hover_thrust)
+    _fly(quad, hold, 60.0, dt=0.05)
+    assert quad.state.velocity_mps[2] < -0.1  # the old hover thrust now sinks
+    quad.t_s = 600.0
+    assert quad.hover_thrust_now() == pytest.approx(1.1 * SPEC.hover_thrust)
+
+
+def test_ground_effect_follows_cheeseman_bennett_and_fades_above_a_rotor_diameter():
+    r = FIELD.rotor_radius_m
+    assert ground_effect_factor(r, 0.12) == pytest.approx(1.0 / (1.0 - (1.0 / 4.0) ** 2))
+    assert ground_effect_factor(r, 0.24) < 1.02
+    assert ground_effect_factor(r, 2.0) == pytest.approx(1.0, abs=1e-3)
+    assert ground_effect_factor(r, 0.0) == ground_effect_factor(r, r / 2.0)  # held below r/2
+    assert ground_effect_factor(0.0, 0.05) == 1.0
+    quad = _field_quad()
+    quad.state.thrust = SPEC.hover_thrust
+    hold = AttitudeSetpoint(0, 0, 0, 0, 0, SPEC.hover_thrust)
+    quad.step(hold, np.zeros(3), 0.01, height_above_surface_m=0.1)
+    assert quad.state.velocity_mps[2] > 0.0  # close to the pad the same thrust lifts
