@@ -3,16 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="companion", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    bench = sub.add_parser("bench", help="performance figures of SPEC §6, side by side")
-    bench.add_argument("--json", dest="json_out", help="write the figures as JSON here")
-    bench.add_argument("--scenario", help="scenario for the emulator real-time factor")
     run = sub.add_parser("run", help="the on-vehicle service: fly offboard through MAVSDK")
     run.add_argument("--config", required=True, help="the service's TOML config")
     run.add_argument("--stats-json", help="write setpoint counts and latency here on exit")
@@ -31,16 +26,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     args = _parser().parse_args(argv)
-    if args.command == "bench":
-        from companion.bench import format_report, run_bench
-
-        figures = run_bench(args.scenario)
-        print(format_report(figures))
-        if args.json_out:
-            out = Path(args.json_out)
-            out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps(figures, indent=2) + "\n")
-    elif args.command == "run":
+    if args.command == "run":
         from companion.service.main import run
 
         raise SystemExit(run(args.config, args.stats_json, args.log_level))

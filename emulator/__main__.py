@@ -71,6 +71,9 @@ def _parser() -> argparse.ArgumentParser:
     from emulator.campaign.command import add_parser as add_campaign_parser
 
     add_campaign_parser(sub)
+    from emulator.bench.command import add_parser as add_bench_parser
+
+    add_bench_parser(sub)
     return parser
 
 
@@ -134,6 +137,10 @@ def main(argv: list[str] | None = None) -> None:
         from emulator.campaign.command import main as campaign_main
 
         raise SystemExit(campaign_main(args))
+    if args.command == "bench":
+        from emulator.bench.command import main as bench_main
+
+        raise SystemExit(bench_main(args))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""`companion bench --json` writes the SPEC §6 keys (the figures themselves are not asserted:
+"""`emulator bench --json` writes the SPEC §6 keys (the figures themselves are not asserted:
 timings on a shared machine are measurements, not test outcomes)."""
 
 import json
@@ -22,7 +22,7 @@ SPEC_KEYS = (
 def test_bench_json_has_the_spec_keys_and_consistent_ratios(tmp_path):
     out = tmp_path / "bench.json"
     done = subprocess.run(
-        [sys.executable, "-m", "companion", "bench", "--json", str(out)],
+        [sys.executable, "-m", "emulator", "bench", "--json", str(out)],
         capture_output=True,
         text=True,
         timeout=300,

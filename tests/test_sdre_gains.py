@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from companion.bench import gain_rel_diff, random_error_states
 from companion.control.sdre_gains import (
     A_MATRIX,
     B_MATRIX,
@@ -12,6 +11,7 @@ from companion.control.sdre_gains import (
     double_integrator_gains,
 )
 from companion.control.sdre_weights import R_DIAG, SdreWeights, q_of_state
+from emulator.bench.sdre_bench import gain_rel_diff, random_error_states
 
 WEIGHT_SETS = [SdreWeights(), SdreWeights.paper_literal()]
 SINGULAR_POINTS = [

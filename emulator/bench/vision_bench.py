@@ -1,4 +1,4 @@
-"""The vision figures of ``companion bench`` (SPEC §6): detection against ArUco, a whole cycle.
+"""The vision figures of ``emulator bench`` (SPEC §6): detection against ArUco, a whole cycle.
 
 Fairness of the ArUco comparison: both detectors get the *same* 640×480
 frame, rendered by the emulator from the tracking height, into which an
@@ -28,6 +28,8 @@ from companion.estimation.estimator_factory import build_estimator, vision_confi
 from companion.messages import CameraFrame, LandingFlag, RoverState, VehicleTelemetry
 from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
 from companion.sensing.red_target_detector import RedTargetDetector
+from emulator.camera_renderer import CameraRenderer
+from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec, StraightPath
 
 _MARKER_ID = 7
 _MARKER_PX = 48
@@ -43,9 +45,6 @@ def _median_ms(fn: Callable[[], object], inner: int) -> float:
 
 def bench_frames(count: int = 8) -> list[CameraFrame]:
     """Frames from 10 m up, 8 m behind a rover at 2 m/s, as the tracking phase sees it."""
-    from emulator.camera_renderer import CameraRenderer
-    from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec, StraightPath
-
     renderer = CameraRenderer(
         CameraSpec(), DisturbanceSpec(), RoverSpec(path=StraightPath()), np.random.default_rng(0)
     )

@@ -1,0 +1,47 @@
+"""The fast-mode figure of ``emulator bench``: simulated seconds per wall second of landings."""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+from emulator.fast_runner import run_fast
+from emulator.scenario_loader import load_scenario, parse_scenario
+
+
+def bench_emulator(scenario_path: str | None = None) -> dict[str, float | str]:
+    """Simulated seconds per wall second of whole fast-mode landings.
+
+    ``emulator_realtime_factor`` is the scenario's own estimator — by default
+    vision, so camera rendering and detection are in it (SPEC §6 asks ≥ 20×);
+    ``emulator_realtime_factor_truth`` is the same landing without a camera,
+    for comparison. Each is the median of five runs after one warm-up.
+    """
+    if scenario_path is not None:
+        scenario = load_scenario(scenario_path)
+    else:
+        scenario = parse_scenario(
+            {
+                "name": "bench-straight-2mps",
+                "estimator": "vision",
+                "max_time_s": 60,
+                "rover": {"speed_mps": 2.0, "path": {"kind": "straight"}},
+                "uav": [{"id": 1, "offset_m": [-8, 0, 10]}],
+            },
+            "<bench>",
+        )
+    ratios: dict[str, list[float]] = {scenario.estimator: [], "truth": []}
+    for estimator in ratios:
+        # Warm-up, not measured: the first run in a process also builds the scenery
+        # texture and the noise planes (once per process) and fills caches.
+        run_fast(scenario, estimator)
+    for _ in range(5):  # interleaved, as everywhere in the bench
+        for estimator, samples in ratios.items():
+            start = time.perf_counter()
+            result, _ = run_fast(scenario, estimator)
+            samples.append(result.sim_time_s / (time.perf_counter() - start))
+    return {
+        "emulator_realtime_factor": statistics.median(ratios[scenario.estimator]),
+        "emulator_realtime_factor_truth": statistics.median(ratios["truth"]),
+        "emulator_estimator": scenario.estimator,
+    }
