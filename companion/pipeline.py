@@ -32,6 +32,7 @@ from companion.messages import (
     Vec3,
     VehicleTelemetry,
 )
+from companion.safety.supervisor import MissionView
 
 GOAL_DESCENT_M = 5.0  # horizontal distance from the goal at which the descent to it starts
 
@@ -58,6 +59,10 @@ class PipelineConfig:
     # at station height would cut through them (1.5 m from one, paper Fig. 10a).
     transit_above_station_m: float = 4.0
     vision: VisionEstimatorConfig = field(default_factory=VisionEstimatorConfig)
+    # Where an aborted landing ends (then PX4 Land): a world point, or — when None —
+    # rally_side_m beside the rover's track, on this UAV's side of it.
+    rally_m: Vec3 | None = None
+    rally_side_m: float = 15.0
 
 
 @dataclass(frozen=True)
@@ -139,11 +144,7 @@ class LandingPipeline:
                 self._takeoff_from_m = np.array(telemetry.position_m, dtype=float)
                 self.controller.observer.reset()
             if switched.to_mode is FlightMode.ABORTED:
-                # Hold where the landing was given up, at the station's height at least:
-                # clear of the rover, in the open, for the operator to take over.
-                x, y, z = telemetry.position_m
-                safe_z = self.config.vision.pad_height_m + self.config.station.height_m
-                self._abort_hold_m = np.array([x, y, max(z, safe_z)])
+                self._abort_hold_m = self._rally_point(telemetry, estimate)
         if self.mode is FlightMode.TAKEOFF:
             climbed = telemetry.position_m[2] - self._takeoff_from_m[2]  # type: ignore[index]
             if climbed >= self.takeoff_climb_m - 0.3:
@@ -151,6 +152,50 @@ class LandingPipeline:
                 if reached is not None:
                     transitions.append(reached)
         return transitions
+
+    def _rally_point(
+        self, telemetry: VehicleTelemetry, estimate: TargetEstimate | None
+    ) -> np.ndarray:
+        """Where to go when the landing is given up: clear of the rover, at station height.
+
+        A configured point wins; otherwise ``rally_side_m`` to this UAV's side of the
+        rover's heading (left for a station on the left or straight behind), and where
+        nothing is known of the rover, here. PX4 Land follows there.
+        """
+        cfg = self.config
+        x, y, z = telemetry.position_m
+        safe_z = max(z, cfg.vision.pad_height_m + cfg.station.height_m)
+        if cfg.rally_m is not None:
+            return np.array(cfg.rally_m, dtype=float)
+        if estimate is None:
+            return np.array([x, y, safe_z])
+        side = 1.0 if cfg.station.left_m >= 0.0 else -1.0
+        heading = estimate.rover_heading_rad
+        return np.array(
+            [
+                x - side * cfg.rally_side_m * math.sin(heading),
+                y + side * cfg.rally_side_m * math.cos(heading),
+                safe_z,
+            ]
+        )
+
+    @property
+    def rally_m(self) -> Vec3 | None:
+        if self._abort_hold_m is None:
+            return None
+        x, y, z = (float(v) for v in self._abort_hold_m)
+        return (x, y, z)
+
+    def mission_view(self, out: CycleOutputs) -> MissionView:
+        """What the safety supervisor needs of this cycle."""
+        automaton = self.automaton
+        return MissionView(
+            mode=out.mode,
+            estimate=out.estimate,
+            rally_m=self.rally_m,
+            abort_reason=automaton.abort_reason,
+            abort_condition=automaton.abort_condition,
+        )
 
     def step(self, inputs: CycleInputs) -> CycleOutputs:
         telemetry = inputs.telemetry

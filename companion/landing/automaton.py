@@ -14,6 +14,13 @@ forward-tilted camera finds it again, and LAND resumes once it has a fresh
 fix); below it the pad is expected to be out of view and the descent goes
 on. No usable estimate for ``lost_abort_s`` aborts the landing: ABORTED holds
 and climbs, and the reason says why.
+
+Escalation that ends (``companion.safety.fault_table``): waiting never lasts
+for ever. No flag from the rover for ``rover_silent_abort_s``, a rover that
+says "unsafe" without a break for ``rover_unsafe_abort_s``, or
+``max_wait_s`` without a touchdown also end in ABORTED, whose way out is the
+rally point and PX4 Land (the pipeline flies there, the supervisor lands).
+Each abort records its ``abort_condition``, the fault table's row.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from companion.messages import (
     TargetEstimate,
     VehicleTelemetry,
 )
+from companion.safety.fault_table import Condition
 
 
 @dataclass(frozen=True)
@@ -38,6 +46,16 @@ class AutomatonConfig:
     final_height_m: float = 0.5
     resume_fix_age_s: float = 0.1
     lost_abort_s: float = 10.0
+    rover_silent_abort_s: float = 15.0
+    rover_unsafe_abort_s: float = 120.0
+    max_wait_s: float = 600.0
+
+
+def _since(started_s: float | None, active: bool, t_s: float) -> float | None:
+    """When a condition that is ``active`` now began (None once it is over)."""
+    if not active:
+        return None
+    return t_s if started_s is None else started_s
 
 
 class LandingAutomaton:
@@ -48,7 +66,11 @@ class LandingAutomaton:
         self._landed_at_s: float | None = None
         self._tracking_since_s: float | None = None
         self._lost_since_s: float | None = None
+        self._silent_since_s: float | None = None
+        self._unsafe_since_s: float | None = None
+        self._started_s: float | None = None
         self.abort_reason = ""
+        self.abort_condition: Condition | None = None
 
     def _switch(self, t_s: float, to_mode: FlightMode, reason: str) -> ModeTransition:
         transition = ModeTransition(t_s, self.uav_id, self.mode, to_mode, reason)
@@ -67,16 +89,13 @@ class LandingAutomaton:
         """Advance on one control cycle's inputs; returns the switch if one happened."""
         t_s, mode = telemetry.t_s, self.mode
         cfg = self.config
+        if self._started_s is None:
+            self._started_s = t_s
         tracking = estimate is not None and estimate.valid
         if mode in (FlightMode.HOVER_TRACK, FlightMode.LAND) and not telemetry.landed:
-            # Counted from the first cycle without a usable estimate (on whatever clock
-            # the caller runs: emulator time, or a service's monotonic clock).
-            if tracking:
-                self._lost_since_s = None
-            elif self._lost_since_s is None:
-                self._lost_since_s = t_s
-            elif t_s - self._lost_since_s >= cfg.lost_abort_s:
-                self.abort_reason = f"target lost for {cfg.lost_abort_s:g} s"
+            escalation = self._escalation(t_s, tracking, flag)
+            if escalation is not None:
+                self.abort_condition, self.abort_reason = escalation
                 return self._switch(t_s, FlightMode.ABORTED, self.abort_reason)
         if mode is FlightMode.HOVER_TRACK:
             fresh = estimate is not None and estimate.fix_age_s <= cfg.resume_fix_age_s
@@ -97,6 +116,40 @@ class LandingAutomaton:
             assert self._landed_at_s is not None
             if t_s - self._landed_at_s >= self.config.wait_after_landing_s:
                 return self._switch(t_s, FlightMode.TAKEOFF, "waited on the pad")
+        return None
+
+    def _escalation(
+        self, t_s: float, tracking: bool, flag: LandingFlag | None
+    ) -> tuple[Condition, str] | None:
+        """The reason waiting has to end now, if any; each timer counts from its first cycle.
+
+        On whatever clock the caller runs: emulator time, or a service's monotonic clock.
+        """
+        cfg = self.config
+        self._lost_since_s = _since(self._lost_since_s, not tracking, t_s)
+        self._silent_since_s = _since(self._silent_since_s, flag is None, t_s)
+        self._unsafe_since_s = _since(self._unsafe_since_s, flag is not None and not flag.safe, t_s)
+        assert self._started_s is not None
+        if self._lost_since_s is not None and t_s - self._lost_since_s >= cfg.lost_abort_s:
+            return Condition.TARGET_LOST_LONG, f"target lost for {cfg.lost_abort_s:g} s"
+        if (
+            self._silent_since_s is not None
+            and t_s - self._silent_since_s >= cfg.rover_silent_abort_s
+        ):
+            return (
+                Condition.ROVER_LINK_SILENT_LONG,
+                f"no word from the rover for {cfg.rover_silent_abort_s:g} s",
+            )
+        if (
+            self._unsafe_since_s is not None
+            and t_s - self._unsafe_since_s >= cfg.rover_unsafe_abort_s
+        ):
+            return (
+                Condition.ROVER_UNSAFE_LONG,
+                f"rover unsafe for {cfg.rover_unsafe_abort_s:g} s",
+            )
+        if t_s - self._started_s >= cfg.max_wait_s:
+            return Condition.WAITED_TOO_LONG, f"no landing within {cfg.max_wait_s:g} s"
         return None
 
     def reach_goal(self, t_s: float) -> ModeTransition | None:

@@ -24,8 +24,8 @@ from companion.control.landing_controller import ControllerConfig
 from companion.estimation.estimator_factory import ESTIMATOR_NAMES, vision_config
 from companion.landing.automaton import AutomatonConfig
 from companion.pipeline import PipelineConfig
+from companion.safety.watchdog import WatchdogConfig
 from companion.sensing.camera_source import CameraConfig, CameraConfigError
-from companion.service.app_watchdog import WatchdogConfig
 from rover_link.daemon_config import (
     ConfigError,
     ConfigTable,

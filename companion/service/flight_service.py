@@ -52,8 +52,8 @@ from companion.messages import (
 from companion.offboard.vehicle_link import VehicleLink, VehicleLinkError
 from companion.pipeline import CycleInputs, CycleOutputs, LandingPipeline
 from companion.rover_client import RoverLinkClient
+from companion.safety.watchdog import Ages, ApplicationWatchdog, SafetyAction
 from companion.sensing.camera_source import CameraSource
-from companion.service.app_watchdog import Ages, ApplicationWatchdog, SafetyAction
 from companion.service.config import ServiceConfig
 from rover_link.systemd_health import ServiceHealth, watchdog_interval_s
 from rover_link.transports.base import TransportError

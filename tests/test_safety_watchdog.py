@@ -1,6 +1,6 @@
 """The application watchdog replaces a stale command and hands over to PX4 hold when it must."""
 
-from companion.service.app_watchdog import Ages, ApplicationWatchdog, SafetyAction, WatchdogConfig
+from companion.safety.watchdog import Ages, ApplicationWatchdog, SafetyAction, WatchdogConfig
 
 CFG = WatchdogConfig(
     max_setpoint_age_s=0.2, max_frame_age_s=0.5, max_telemetry_age_s=0.5, hold_timeout_s=3.0
@@ -24,13 +24,15 @@ def test_stalled_pipeline_holds_and_climbs_then_hands_over_to_px4_hold():
     assert dog.assess(14.1, Ages(0.3, 0.01)).action is SafetyAction.HOLD_CLIMB
 
 
-def test_stalled_camera_matters_only_when_vision_flies():
+def test_a_stalled_camera_is_reported_but_left_to_the_automaton():
+    # The pipeline still closes the loop on telemetry: no open-loop hold for a camera.
     dog = ApplicationWatchdog(CFG)
-    assert dog.assess(0.0, Ages(0.02, 0.01, 2.0, uses_camera=False)).action is SafetyAction.NONE
-    verdict = dog.assess(0.0, Ages(0.02, 0.01, 2.0, uses_camera=True))
-    assert verdict.action is SafetyAction.HOLD_CLIMB and "camera" in verdict.reason
-    never = dog.assess(0.0, Ages(0.02, 0.01, None, uses_camera=True))
-    assert never.action is SafetyAction.HOLD_CLIMB
+    stalled = Ages(0.02, 0.01, 2.0, uses_camera=True)
+    assert dog.assess(0.0, stalled).action is SafetyAction.NONE
+    assert "camera stalled" in (dog.camera_stalled(stalled) or "")
+    assert dog.camera_stalled(Ages(0.02, 0.01, 2.0, uses_camera=False)) is None
+    assert dog.camera_stalled(Ages(0.02, 0.01, 0.1, uses_camera=True)) is None
+    assert dog.camera_stalled(Ages(0.02, 0.01, None, uses_camera=True)) is not None
 
 
 def test_stale_telemetry_goes_straight_to_autopilot_hold():

@@ -6,13 +6,16 @@ would keep flying a stale attitude for ever. This watchdog looks at the age
 of what the pipeline lives on and decides, each tick of an independent timer,
 what the vehicle must be sent instead:
 
-* pipeline stalled (no fresh setpoint for ``max_setpoint_age_s``) or camera
-  stalled while vision is the estimator (``max_frame_age_s``): fly a level
-  attitude with a little more than hover thrust — hold and climb away from
-  the pad — generated here, not the stale command;
+* pipeline stalled (no fresh setpoint for ``max_setpoint_age_s``): fly a
+  level attitude with a little more than hover thrust — hold and climb away
+  from the pad — generated here, not the stale command;
 * telemetry stale (``max_telemetry_age_s``): the loop cannot be closed at
   all, so hand the vehicle to PX4's own position hold (leave offboard);
 * a hold that lasts longer than ``hold_timeout_s`` also ends in PX4 hold.
+A stalled camera is not the watchdog's: the pipeline still closes the loop
+on the autopilot's telemetry, and the automaton's lost-target rules (abort
+the descent, then land clear) are the better answer than flying open loop.
+``camera_stalled`` only says so, for the log and the service's health.
 The verdict is a pure function of the ages, so it is tested without a clock.
 """
 
@@ -73,8 +76,6 @@ class ApplicationWatchdog:
         reason = ""
         if _stale(ages.setpoint_s, cfg.max_setpoint_age_s):
             reason = f"pipeline stalled (last setpoint {_fmt(ages.setpoint_s)})"
-        elif ages.uses_camera and _stale(ages.frame_s, cfg.max_frame_age_s):
-            reason = f"camera stalled (last frame {_fmt(ages.frame_s)})"
         if not reason:
             self._holding_since_s = None
             return Verdict(SafetyAction.NONE)
@@ -83,6 +84,12 @@ class ApplicationWatchdog:
         if now_s - self._holding_since_s > cfg.hold_timeout_s:
             return Verdict(SafetyAction.AUTOPILOT_HOLD, f"{reason} for > {cfg.hold_timeout_s:g} s")
         return Verdict(SafetyAction.HOLD_CLIMB, reason)
+
+    def camera_stalled(self, ages: Ages) -> str | None:
+        """Why the camera looks stalled (for the log and health), or None."""
+        if ages.uses_camera and _stale(ages.frame_s, self.config.max_frame_age_s):
+            return f"camera stalled (last frame {_fmt(ages.frame_s)})"
+        return None
 
     def hold_climb_setpoint(
         self, t_s: float, yaw_rad: float, hover_thrust: float
