@@ -223,7 +223,7 @@ async def test_stalled_pipeline_flies_hold_climb_starves_systemd_then_px4_hold(
             try:
                 while not task.done():
                     await asyncio.sleep(0.05)
-                    sp = vehicle._setpoint
+                    sp = vehicle.offboard_setpoint
                     if stalling.calls > stalling.healthy_cycles and sp is not None:
                         stalled_thrusts.append(sp.thrust)
                     while True:

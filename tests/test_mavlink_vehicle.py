@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import math
 from collections.abc import AsyncIterator, Callable
 
@@ -23,6 +24,7 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryA
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.messages import VehicleTelemetry
 from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_frames import GeodeticOrigin, quaternion_ned_from_world
 from emulator.mavlink_vehicle import (
@@ -32,6 +34,7 @@ from emulator.mavlink_vehicle import (
     Px4Params,
     SurfaceSample,
 )
+from emulator.px4.modes import POSCTL
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
 from emulator.scenario import VehicleSpec
 
@@ -525,3 +528,36 @@ async def test_mavsdk_sees_refused_arming_and_refused_offboard_as_command_denied
             await offboard.start()
         assert denied.value.result == OffboardResult.COMMAND_DENIED
     assert not vehicle.armed
+
+
+async def test_telemetry_blackout_drops_every_datagram_and_the_pilots_rc_switch_is_obeyed():
+    clock = SimClock()
+    kwargs = dict(airframe=airframe_at(z=5.0), clock=clock, self_stepping=False)
+    async with linked(**kwargs) as (vehicle, gs):
+        await drive(vehicle, clock, 0.2)
+        await asyncio.sleep(0.05)
+        vehicle.telemetry_blackout_until(clock.t_s + 1.0)
+        since = len(gs.messages)
+        await drive(vehicle, clock, 0.9)
+        await asyncio.sleep(0.05)
+        assert len(gs.messages) == since
+        assert vehicle.stats.datagrams_dropped >= 4 * 45  # 4 streams at 50 Hz, and the rest
+        assert vehicle.rc_mode_switch(POSCTL)
+        assert vehicle.mode == POSCTL
+        switched = asyncio.ensure_future(gs.next("HEARTBEAT", lambda m: mode_name(m) == "POSCTL"))
+        await drive(vehicle, clock, 1.5)
+        await switched
+        assert vehicle.state.position_m[2] == pytest.approx(5.0, abs=0.05)
+
+
+async def test_every_stream_reports_the_estimate_not_the_truth():
+    def biased(truth: VehicleTelemetry) -> VehicleTelemetry:
+        x, y, z = truth.position_m
+        return dataclasses.replace(truth, position_m=(x + 2.0, y, z - 0.5))
+
+    async with linked(airframe=airframe_at(z=5.0), estimate=biased) as (vehicle, gs):
+        local = await gs.next("LOCAL_POSITION_NED")
+        assert (local.x, local.y, local.z) == pytest.approx((0.0, 2.0, -4.5), abs=1e-3)
+        global_position = await gs.next("GLOBAL_POSITION_INT")
+        assert global_position.relative_alt == pytest.approx(4500, abs=2)
+        assert vehicle.state.position_m.tolist() == pytest.approx([0.0, 0.0, 5.0], abs=0.01)

@@ -63,8 +63,9 @@ async def test_telemetry_is_in_the_world_frame_and_setpoints_reach_px4_in_flu():
             for _ in range(50):
                 await link.send_setpoint(sp)
                 await asyncio.sleep(0.02)
-            received = vehicle._setpoint
-            assert received is not None and received.attitude_rad == pytest.approx(
+            received = vehicle.offboard_setpoint
+            assert received is not None
+            assert (received.roll_rad, received.pitch_rad, received.yaw_rad) == pytest.approx(
                 (0.05, 0.1, YAW), abs=1e-4
             )
             v = link.latest_telemetry().velocity_mps

@@ -134,9 +134,11 @@ class MavsdkVehicleLink(VehicleLink):
 
     def _on_armed(self, armed: bool) -> None:
         self.armed = bool(armed)
+        self._compose()  # the telemetry read next must not carry the old value
 
     def _on_landed(self, state: Any) -> None:
         self.landed = getattr(state, "name", str(state)) == "ON_GROUND"
+        self._compose()
 
     def _on_health(self, health: Any) -> None:
         # Ready to fly needs a local position; "armable" is PX4's verdict on arming, which

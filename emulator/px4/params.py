@@ -1,0 +1,105 @@
+"""The PX4 parameters the emulated autopilot honours, under PX4's own names.
+
+Each field of ``Px4Params`` stands for one PX4 parameter (its name in the
+field's metadata, ``PX4_NAME``) and has that parameter's unit (seconds,
+metres, m/s, degrees); the parameter protocol (``emulator.px4.mavlink_params``)
+lists, reads and sets them by the PX4 name, and setting one changes what the
+autopilot does from the next physics step on, because every module reads
+``autopilot.params`` each step and never caches a value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+PX4_NAME = "px4"
+"""Field metadata key: the PX4 parameter's name."""
+
+
+class OffboardLossAction(enum.IntEnum):
+    """COM_OBL_RC_ACT: what PX4 switches to when offboard setpoints stop (PX4's values)."""
+
+    POSITION = 0
+    ALTITUDE = 1
+    MANUAL = 2
+    RETURN = 3
+    LAND = 4
+    HOLD = 5
+    TERMINATE = 6
+    DISARM = 7
+
+
+def _p(px4_name: str, default: Any, doc: str) -> Any:
+    return field(default=default, metadata={PX4_NAME: px4_name, "doc": doc})
+
+
+@dataclass(frozen=True)
+class Px4Params:
+    """The PX4 parameters this emulation honours, named after the PX4 ones they stand for.
+
+    The position-control gains are PX4's multicopter defaults (MPC_*), which
+    is what Hold/Takeoff/Land fly with on a stock airframe; tilt is further
+    limited by the airframe (VehicleSpec.max_tilt_deg). Frozen: a change is a
+    new object (``with_px4``), so a reader never sees half an update.
+    """
+
+    com_of_loss_t_s: float = _p("COM_OF_LOSS_T", 1.0, "offboard setpoints older than this: lost")
+    offboard_loss_action: OffboardLossAction = field(
+        default=OffboardLossAction.HOLD,
+        metadata={PX4_NAME: "COM_OBL_RC_ACT", "doc": "mode after offboard loss"},
+    )
+    mis_takeoff_alt_m: float = _p("MIS_TAKEOFF_ALT", 2.5, "take-off altitude above home")
+    mpc_tko_speed_mps: float = _p("MPC_TKO_SPEED", 1.5, "take-off climb rate")
+    mpc_land_speed_mps: float = _p("MPC_LAND_SPEED", 0.7, "landing descent rate near the ground")
+    mpc_land_alt1_m: float = _p("MPC_LAND_ALT1", 10.0, "above this height descend at full rate")
+    mpc_land_alt2_m: float = _p("MPC_LAND_ALT2", 5.0, "below this height land at MPC_LAND_SPEED")
+    mpc_z_vel_max_dn_mps: float = _p("MPC_Z_VEL_MAX_DN", 1.0, "maximum descent rate")
+    mpc_z_vel_max_up_mps: float = _p("MPC_Z_VEL_MAX_UP", 3.0, "maximum climb rate")
+    mpc_xy_vel_max_mps: float = _p("MPC_XY_VEL_MAX", 5.0, "maximum horizontal speed")
+    mpc_tiltmax_air_deg: float = _p("MPC_TILTMAX_AIR", 35.0, "maximum tilt in flight")
+    mpc_xy_p: float = _p("MPC_XY_P", 0.95, "horizontal position gain, 1/s")
+    mpc_xy_vel_p_acc: float = _p("MPC_XY_VEL_P_ACC", 1.8, "horizontal velocity P, 1/s")
+    mpc_xy_vel_i_acc: float = _p("MPC_XY_VEL_I_ACC", 0.4, "horizontal velocity I, 1/s²")
+    mpc_z_p: float = _p("MPC_Z_P", 1.0, "vertical position gain, 1/s")
+    mpc_z_vel_p_acc: float = _p("MPC_Z_VEL_P_ACC", 4.0, "vertical velocity P, 1/s")
+    mpc_z_vel_i_acc: float = _p("MPC_Z_VEL_I_ACC", 2.0, "vertical velocity I, 1/s²")
+    hold_brake_accel_mps2: float = _p("MPC_ACC_HOR", 3.0, "braking deceleration into Hold")
+    land_detect_s: float = _p("LNDMC_TRIG_TIME", 0.5, "ground contact this long: landed")
+    com_disarm_land_s: float = _p("COM_DISARM_LAND", 2.0, "disarm this long after landing")
+    com_disarm_prflt_s: float = _p("COM_DISARM_PRFLT", 10.0, "disarm if armed and not flown")
+    rtl_return_alt_m: float = _p("RTL_RETURN_ALT", 60.0, "RTL climbs to this above home")
+    rtl_descend_alt_m: float = _p("RTL_DESCEND_ALT", 30.0, "RTL descends to this above home")
+    rtl_land_delay_s: float = _p("RTL_LAND_DELAY", 0.0, "hover over home before landing")
+    rtl_cone_ang_deg: float = _p("RTL_CONE_ANG", 45.0, "half angle of the return-altitude cone")
+    nav_acc_rad_m: float = _p("NAV_ACC_RAD", 2.0, "horizontal acceptance radius of a waypoint")
+    nav_mc_alt_rad_m: float = _p("NAV_MC_ALT_RAD", 0.8, "vertical acceptance radius of a waypoint")
+
+    def with_px4(self, **values: float) -> Px4Params:
+        """A copy with parameters changed by their PX4 names: ``with_px4(COM_OF_LOSS_T=0.5)``."""
+        by_name = px4_fields()
+        changes: dict[str, Any] = {}
+        for name, value in values.items():
+            f = by_name.get(name)
+            if f is None:
+                raise KeyError(f"{name} is not a PX4 parameter this emulation models")
+            kind = type(getattr(self, f.name))
+            changes[f.name] = kind(int(value)) if issubclass(kind, int) else float(value)
+        return dataclasses.replace(self, **changes)
+
+    def px4_values(self) -> Iterator[tuple[str, float, bool]]:
+        """(PX4 name, value, is_integer) for every parameter, in PX4's alphabetical order."""
+        for name, f in sorted(px4_fields().items()):
+            value = getattr(self, f.name)
+            yield name, float(value), isinstance(value, int)
+
+
+def px4_fields() -> Mapping[str, dataclasses.Field[Any]]:
+    """The dataclass field standing for each PX4 parameter name."""
+    return _PX4_FIELDS
+
+
+_PX4_FIELDS = {f.metadata[PX4_NAME]: f for f in dataclasses.fields(Px4Params)}

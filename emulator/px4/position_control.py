@@ -1,0 +1,143 @@
+"""PX4's multicopter position controller (``mc_pos_control``) reduced to the point mass.
+
+The cascade is PX4's ``PositionControl``: position error → velocity
+setpoint (P, ``MPC_XY_P`` / ``MPC_Z_P``, plus any feed-forward velocity,
+limited by ``MPC_XY_VEL_MAX`` and ``MPC_Z_VEL_MAX_UP/DN``) → acceleration
+(PI on the velocity error, ``MPC_*_VEL_P_ACC`` / ``_I_ACC``, plus any
+feed-forward acceleration) → thrust vector, tilt-limited by
+``MPC_TILTMAX_AIR`` → roll, pitch and collective thrust through the hover
+thrust. A setpoint component that is NaN is not controlled, as in PX4's
+``trajectory_setpoint``: NaN position with a velocity is velocity control,
+NaN position and velocity with an acceleration is acceleration control.
+
+It flies on the state it is given, which is the autopilot's *estimate*
+(``Px4Autopilot(estimate=...)``), as a real PX4 does. Python floats only:
+it runs every physics step in Hold, Position, Land and RTL.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from emulator.px4.params import Px4Params
+from emulator.quadrotor import GRAVITY_MPS2
+
+NAN = math.nan
+_INTEGRAL_LIMIT = 2.0
+"""|∫ velocity error dt| per axis, m: anti-windup of the velocity integrator."""
+
+
+@dataclass(slots=True)
+class TrajectorySetpoint:
+    """PX4's trajectory_setpoint in the world frame (ENU): NaN = not controlled.
+
+    ``max_climb_mps`` further limits the climb rate (take-off climbs at
+    MPC_TKO_SPEED); ``yaw_rad`` is the heading to hold (world, from east).
+    """
+
+    x_m: float = NAN
+    y_m: float = NAN
+    z_m: float = NAN
+    vx_mps: float = NAN
+    vy_mps: float = NAN
+    vz_mps: float = NAN
+    ax_mps2: float = NAN
+    ay_mps2: float = NAN
+    az_mps2: float = NAN
+    yaw_rad: float = 0.0
+    max_climb_mps: float = math.inf
+
+    def hold_at(self, x_m: float, y_m: float, z_m: float, yaw_rad: float) -> TrajectorySetpoint:
+        """Position hold at a point (velocity and acceleration free), in place; returns self."""
+        self.x_m, self.y_m, self.z_m = x_m, y_m, z_m
+        self.vx_mps = self.vy_mps = self.vz_mps = NAN
+        self.ax_mps2 = self.ay_mps2 = self.az_mps2 = NAN
+        self.yaw_rad = yaw_rad
+        self.max_climb_mps = math.inf
+        return self
+
+
+def _finite_or_zero(value: float) -> float:
+    return value if value == value else 0.0  # NaN is the only value unequal to itself
+
+
+class PositionControl:
+    """One vehicle's position controller: keeps the velocity integrator between steps."""
+
+    __slots__ = ("_ix", "_iy", "_iz")
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Clear the integrator (PX4 does on a mode change and on landing)."""
+        self._ix = self._iy = self._iz = 0.0
+
+    def update(
+        self,
+        params: Px4Params,
+        position_m: tuple[float, float, float],
+        velocity_mps: tuple[float, float, float],
+        sp: TrajectorySetpoint,
+        hover_thrust: float,
+        max_tilt_deg: float,
+        dt: float,
+    ) -> tuple[float, float, float, float]:
+        """(roll, pitch, yaw, thrust) in FLU for the attitude loop, from the estimated state."""
+        p = params
+        px, py, pz = position_m
+        vx, vy, vz = velocity_mps
+        # Position → velocity setpoint; a feed-forward velocity adds to it.
+        vx_sp = _finite_or_zero(p.mpc_xy_p * (sp.x_m - px)) + _finite_or_zero(sp.vx_mps)
+        vy_sp = _finite_or_zero(p.mpc_xy_p * (sp.y_m - py)) + _finite_or_zero(sp.vy_mps)
+        speed = math.hypot(vx_sp, vy_sp)
+        if speed > p.mpc_xy_vel_max_mps:
+            scale = p.mpc_xy_vel_max_mps / speed
+            vx_sp, vy_sp = vx_sp * scale, vy_sp * scale
+        vz_sp = _finite_or_zero(p.mpc_z_p * (sp.z_m - pz)) + _finite_or_zero(sp.vz_mps)
+        up = min(p.mpc_z_vel_max_up_mps, sp.max_climb_mps)
+        vz_sp = max(-p.mpc_z_vel_max_dn_mps, min(up, vz_sp))
+        horizontal_velocity = sp.x_m == sp.x_m or sp.vx_mps == sp.vx_mps
+        vertical_velocity = sp.z_m == sp.z_m or sp.vz_mps == sp.vz_mps
+
+        # Velocity → acceleration (PI); a feed-forward acceleration adds to it.
+        ax = ay = az = 0.0
+        if horizontal_velocity:
+            ex, ey = vx_sp - vx, vy_sp - vy
+            self._ix = max(-_INTEGRAL_LIMIT, min(_INTEGRAL_LIMIT, self._ix + ex * dt))
+            self._iy = max(-_INTEGRAL_LIMIT, min(_INTEGRAL_LIMIT, self._iy + ey * dt))
+            ax = p.mpc_xy_vel_p_acc * ex + p.mpc_xy_vel_i_acc * self._ix
+            ay = p.mpc_xy_vel_p_acc * ey + p.mpc_xy_vel_i_acc * self._iy
+        if vertical_velocity:
+            ez = vz_sp - vz
+            self._iz = max(-_INTEGRAL_LIMIT, min(_INTEGRAL_LIMIT, self._iz + ez * dt))
+            az = p.mpc_z_vel_p_acc * ez + p.mpc_z_vel_i_acc * self._iz
+        ax += _finite_or_zero(sp.ax_mps2)
+        ay += _finite_or_zero(sp.ay_mps2)
+        az += _finite_or_zero(sp.az_mps2)
+        return attitude_from_acceleration(
+            ax, ay, az, sp.yaw_rad, hover_thrust, min(p.mpc_tiltmax_air_deg, max_tilt_deg)
+        )
+
+
+def attitude_from_acceleration(
+    ax: float, ay: float, az: float, yaw_rad: float, hover_thrust: float, tilt_max_deg: float
+) -> tuple[float, float, float, float]:
+    """PX4's ``_accelerationControl``: the thrust vector for an acceleration, tilt-limited.
+
+    Returns FLU (roll, pitch, yaw, normalised thrust) with thrust = |f| / g × hover.
+    """
+    fx, fy, fz = ax, ay, max(az + GRAVITY_MPS2, 0.1 * GRAVITY_MPS2)
+    horizontal = math.hypot(fx, fy)
+    limit = fz * math.tan(math.radians(tilt_max_deg))
+    if horizontal > limit:
+        fx, fy = fx * limit / horizontal, fy * limit / horizontal
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    forward = c * fx + s * fy
+    left = -s * fx + c * fy
+    pitch = math.atan2(forward, fz)
+    roll = math.atan2(-left, math.hypot(forward, fz))
+    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+    thrust = max(0.0, min(1.0, norm / GRAVITY_MPS2 * hover_thrust))
+    return roll, pitch, yaw_rad, thrust
