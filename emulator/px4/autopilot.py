@@ -32,7 +32,11 @@ truth stamped with the step's time, and only when something needs it.
 
 ``surface_top_m``: no surface reaches above this height (e.g. the pad's
 top), so the surface is not asked while the vehicle flies higher — the
-surface callback is the costly part of a step in fast mode.
+surface callback is the costly part of a step in fast mode. Below it the
+height above the surface sampled last step goes to the airframe (ground
+effect, when the realism profile gives the rotors a radius). PX4's
+position controller and land detector use the airframe's present hover
+thrust, as PX4's hover-thrust estimator (``MPC_USE_HTE``) tracks it.
 """
 
 from __future__ import annotations
@@ -106,6 +110,7 @@ class Px4Autopilot:
         self.home_m: Vec3 = (px, py, ground.height_m)
         """Where PX4 armed (or was created): Return flies here, HOME_POSITION reports it."""
         self.in_contact = not airborne
+        self._ground_z_m: float | None = None if pz > surface_top_m else ground.height_m
         self.land_detector = LandDetector(landed=not airborne)
         self.navigator = Navigator((px, py, pz), state.yaw_rad, self.home_m)
         self.position_control = PositionControl()
@@ -352,7 +357,9 @@ class Px4Autopilot:
         velocity_before = state.velocity_mps
         if commander.armed or not self.in_contact:
             wind = self.wind(dt) if self.wind is not None else _NO_WIND
-            airframe.step(setpoint, wind, dt)
+            ground_z = self._ground_z_m  # sampled last step; None: far above any surface
+            height = None if ground_z is None else float(state.position_m[2]) - ground_z
+            airframe.step(setpoint, wind, dt, height)
         self._contact(t_s, dt, velocity_before)
         self.battery.update(dt, self.thrust_sp, commander.armed)
 
@@ -385,8 +392,9 @@ class Px4Autopilot:
             target = (sp.x_m, sp.y_m, sp.z_m, sp.yaw_rad)
             commander.switch(modes.HOLD)
             sp = self.navigator.setpoint.hold_at(*target)
+        hover = self.airframe.hover_thrust_now()  # PX4's hover-thrust estimate (MPC_USE_HTE)
         roll, pitch, yaw, thrust = self.position_control.update(
-            self.params, position, velocity, sp, spec.hover_thrust, spec.max_tilt_deg, dt
+            self.params, position, velocity, sp, hover, spec.max_tilt_deg, dt
         )
         return AttitudeSetpoint(t_s, roll, pitch, yaw, 0.0, thrust)
 
@@ -396,9 +404,11 @@ class Px4Autopilot:
         pz = float(state.position_m[2])
         if pz > self.surface_top_m:
             self.in_contact = False
+            self._ground_z_m = None
             return
         px, py = float(state.position_m[0]), float(state.position_m[1])
         ground = self.surface(px, py, t_s)
+        self._ground_z_m = ground.height_m
         armed = self.commander.armed
         if pz <= ground.height_m:
             if not self.in_contact:
