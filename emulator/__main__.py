@@ -74,6 +74,9 @@ def _parser() -> argparse.ArgumentParser:
     from emulator.bench.command import add_parser as add_bench_parser
 
     add_bench_parser(sub)
+    from emulator.vehicle_command import add_parser as add_vehicle_parser
+
+    add_vehicle_parser(sub)
     return parser
 
 
@@ -141,6 +144,10 @@ def main(argv: list[str] | None = None) -> None:
         from emulator.bench.command import main as bench_main
 
         raise SystemExit(bench_main(args))
+    if args.command == "vehicle":
+        from emulator.vehicle_command import main as vehicle_main
+
+        raise SystemExit(vehicle_main(args))
 
 
 if __name__ == "__main__":

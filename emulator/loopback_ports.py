@@ -41,6 +41,26 @@ def free_tcp_port(attempts: int = 200) -> int:
     return _free_port(socket.SOCK_STREAM, attempts)
 
 
+def free_udp_port_range(count: int, attempts: int = 200) -> int:
+    """The first of ``count`` consecutive free UDP ports (a base port like PX4 SITL's 14540+i)."""
+    high = _ephemeral_start() - count
+    low = min(_LOWEST, high - 1000)
+    for _ in range(attempts):
+        base = _rng.randint(low, high)
+        ports = range(base, base + count)
+        if any(p in _handed_out for p in ports):
+            continue
+        try:
+            for port in ports:
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                    s.bind((HOST, port))
+        except OSError:
+            continue
+        _handed_out.update(ports)
+        return base
+    raise OSError(f"no {count} consecutive free ports in {low}..{high} on {HOST}")
+
+
 def _free_port(kind: int, attempts: int) -> int:
     high = _ephemeral_start() - 1
     low = min(_LOWEST, high - 1000)

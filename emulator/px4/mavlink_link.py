@@ -126,6 +126,11 @@ class EmulatedPx4:
     A vehicle created above the surface starts armed and in ``start_mode``
     (Hold by default here), as if it had taken off already (the paper's
     scenarios start in flight); pass ``start_airborne`` to force either way.
+
+    Given an ``autopilot`` (another link's), this is a second MAVLink
+    instance of that PX4, as PX4 SITL runs one for the API (14540) and one
+    for a ground station (14550): it streams and answers commands, and its
+    ``advance_to`` never steps the physics the owner steps.
     """
 
     def __init__(
@@ -153,25 +158,39 @@ class EmulatedPx4:
         on_contact: Callable[[ContactRecord], None] | None = None,
         estimate: EstimateFn | None = None,
         surface_top_m: float = math.inf,
+        autopilot: Px4Autopilot | None = None,
     ) -> None:
-        airframe = airframe or PointMassQuadrotor(
-            spec or VehicleSpec(), QuadrotorState(np.zeros(3), np.zeros(3))
-        )
-        self.autopilot = Px4Autopilot(
-            system_id,
-            airframe,
-            params,
-            surface=surface,
-            wind=wind,
-            start_airborne=start_airborne,
-            start_mode=start_mode,
-            estimate=estimate,
-            surface_top_m=surface_top_m,
-            on_contact=on_contact,
-            on_status=self._status_text,
-        )
-        self.autopilot.refuse_arming = refuse_arming
-        self.autopilot.refuse_offboard = refuse_offboard
+        self._owns_physics = autopilot is None
+        if autopilot is None:
+            airframe = airframe or PointMassQuadrotor(
+                spec or VehicleSpec(), QuadrotorState(np.zeros(3), np.zeros(3))
+            )
+            autopilot = Px4Autopilot(
+                system_id,
+                airframe,
+                params,
+                surface=surface,
+                wind=wind,
+                start_airborne=start_airborne,
+                start_mode=start_mode,
+                estimate=estimate,
+                surface_top_m=surface_top_m,
+                on_contact=on_contact,
+                on_status=self._status_text,
+            )
+            autopilot.refuse_arming = refuse_arming
+            autopilot.refuse_offboard = refuse_offboard
+        else:  # a second MAVLink instance of the same PX4 (a ground station's link)
+            if autopilot.system_id != system_id:
+                raise ValueError(f"autopilot {autopilot.system_id} is not system {system_id}")
+            first = autopilot.on_status
+
+            def both(severity: Severity, text: str) -> None:
+                first(severity, text)
+                self._status_text(severity, text)
+
+            autopilot.on_status = both
+        self.autopilot = autopilot
         self.system_id = system_id
         self.companion_addr = (host, companion_port)
         self.origin = origin or GeodeticOrigin()
@@ -345,7 +364,8 @@ class EmulatedPx4:
     def _begin(self, t_s: float) -> None:
         self._t_s = t_s
         self._boot_t_s = t_s
-        self.autopilot.t_s = t_s
+        if self._owns_physics:
+            self.autopilot.t_s = t_s
         self.streams.begin(t_s)
 
     async def _run_real_time(self) -> None:
@@ -374,6 +394,11 @@ class EmulatedPx4:
         if self._t_s is None:
             self._begin(t_s)
         assert self._t_s is not None
+        if not self._owns_physics:
+            self._t_s = max(self._t_s, t_s)
+            if self._transport is not None:
+                self.streams.send_due(self._t_s)
+            return
         behind = t_s - self._t_s
         if behind > _MAX_CATCHUP_S:
             skipped = behind - _MAX_CATCHUP_S

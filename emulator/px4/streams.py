@@ -45,6 +45,20 @@ DEFAULT_STREAM_RATES_HZ: Mapping[str, float] = {
 }
 """PX4's "onboard" link profile, roughly: fast state for a companion, the rest slow."""
 
+GCS_STREAM_RATES_HZ: Mapping[str, float] = {
+    "HEARTBEAT": 1.0,
+    "ATTITUDE": 15.0,
+    "ATTITUDE_QUATERNION": 0.0,
+    "LOCAL_POSITION_NED": 1.0,
+    "GLOBAL_POSITION_INT": 5.0,
+    "HOME_POSITION": 0.5,
+    "EXTENDED_SYS_STATE": 1.0,
+    "SYS_STATUS": 1.0,
+    "BATTERY_STATUS": 0.5,
+    "GPS_RAW_INT": 1.0,
+}
+"""PX4's "normal" link profile (what SITL streams to a ground station on 14550), roughly."""
+
 SENSORS = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
