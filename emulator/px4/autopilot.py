@@ -9,7 +9,9 @@ setpoint → airframe physics → ground/pad contact.
 API (what a companion or a pilot does to a PX4, and what it sees):
 
 * ``offboard_attitude(t_s, AttitudeSetpoint)`` / ``offboard_rates(t_s,
-  rates_flu, thrust)``: what SET_ATTITUDE_TARGET carries.
+  rates_flu, thrust)``: what SET_ATTITUDE_TARGET carries;
+  ``offboard_trajectory(t_s, TrajectorySetpoint, yaw_rate_radps=nan)``:
+  what SET_POSITION_TARGET_LOCAL_NED / GLOBAL_INT carry (NaN = free).
 * ``arm()``, ``disarm()``, ``takeoff(altitude_m=None)``, ``land()``,
   ``hold()``, ``return_to_launch()``, ``reposition(x, y, z, yaw)``,
   ``set_mode(mode)``: what COMMAND_LONG carries; each returns the
@@ -55,7 +57,7 @@ from emulator.px4.modes import Px4Mode
 from emulator.px4.navigator import Navigator
 from emulator.px4.offboard import Offboard, body_rates_from_euler_rates
 from emulator.px4.params import Px4Params
-from emulator.px4.position_control import PositionControl
+from emulator.px4.position_control import PositionControl, TrajectorySetpoint
 from emulator.px4.world import ContactRecord, SurfaceFn, SurfaceSample, Vec3, WindFn, flat_ground
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState, wrap_angle
 
@@ -257,6 +259,16 @@ class Px4Autopilot:
         """A body-rate + thrust setpoint (SET_ATTITUDE_TARGET, attitude ignored), FLU rad/s."""
         self.offboard.set_rates(t_s, rates_flu, thrust)
 
+    def offboard_trajectory(
+        self, t_s: float, setpoint: TrajectorySetpoint, yaw_rate_radps: float = math.nan
+    ) -> None:
+        """A position / velocity / acceleration setpoint (SET_POSITION_TARGET_*), world ENU.
+
+        NaN components are not controlled (PX4's trajectory_setpoint); yaw NaN
+        with a yaw rate turns at that rate, both NaN hold the heading.
+        """
+        self.offboard.set_trajectory(t_s, setpoint, yaw_rate_radps)
+
     def arm(self, force: bool = False, t_s: float | None = None) -> int:
         was_armed = self.armed
         result = self.commander.request_arm(self.landed, self.offboard_ok(t_s), force)
@@ -303,6 +315,11 @@ class Px4Autopilot:
         if self.mode != modes.HOLD:
             self.commander.switch(modes.HOLD)
         self.navigator.reposition(x_m, y_m, z_m, yaw_rad)
+        return MavResult.ACCEPTED
+
+    def terminate(self) -> int:
+        """Flight termination (or MAVSDK kill): motors off now, wherever it is."""
+        self.commander.terminate()
         return MavResult.ACCEPTED
 
     def set_mode(self, mode: Px4Mode | None, t_s: float | None = None) -> int:
@@ -380,6 +397,8 @@ class Px4Autopilot:
             )
             if out is not None:
                 return out
+            if self.offboard.trajectory is not None:
+                return self._fly_trajectory(t_s, dt, self.offboard.trajectory)
         if self.land_detector.landed and mode in _IDLE_MODES:
             return self._idle()
         position, velocity, _ = self._estimated()
@@ -397,6 +416,21 @@ class Px4Autopilot:
             self.params, position, velocity, sp, hover, spec.max_tilt_deg, dt
         )
         return AttitudeSetpoint(t_s, roll, pitch, yaw, 0.0, thrust)
+
+    def _fly_trajectory(self, t_s: float, dt: float, sp: TrajectorySetpoint) -> AttitudeSetpoint:
+        """Offboard position/velocity/acceleration through PX4's position controller."""
+        position, velocity, yaw = self._estimated()
+        rate = self.offboard.yaw_rate_radps
+        if sp.yaw_rad != sp.yaw_rad:
+            sp.yaw_rad = yaw
+        if rate == rate:
+            sp.yaw_rad = wrap_angle(sp.yaw_rad + rate * dt)
+        spec = self.airframe.spec
+        hover = self.airframe.hover_thrust_now()
+        roll, pitch, yaw_sp, thrust = self.position_control.update(
+            self.params, position, velocity, sp, hover, spec.max_tilt_deg, dt
+        )
+        return AttitudeSetpoint(t_s, roll, pitch, yaw_sp, 0.0 if rate != rate else rate, thrust)
 
     def _contact(self, t_s: float, dt: float, velocity_before: np.ndarray) -> None:
         """Ground or pad contact: a touchdown is recorded; resting on it carries the vehicle."""

@@ -31,21 +31,28 @@ class CommandHandlers:
 
     def __init__(self, vehicle: EmulatedPx4) -> None:
         self.vehicle = vehicle
+        self._frame: int | None = None
         self.handlers: dict[int, Callable[[Params], int]] = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self.arm_disarm,
             mavlink.MAV_CMD_NAV_TAKEOFF: self.takeoff,
             mavlink.MAV_CMD_NAV_LAND: self.land,
             mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: self.return_to_launch,
             mavlink.MAV_CMD_DO_SET_MODE: self.set_mode,
+            mavlink.MAV_CMD_DO_REPOSITION: self.reposition,
+            mavlink.MAV_CMD_DO_FLIGHTTERMINATION: self.terminate,
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self.set_message_interval,
             mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self.get_message_interval,
             mavlink.MAV_CMD_REQUEST_MESSAGE: self.request_message,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self.request_version,
         }
 
-    def handle(self, command: int, params: Params) -> int:
+    def handle(self, command: int, params: Params, frame: int | None = None) -> int:
+        """``frame``: COMMAND_INT's (x, y already in degrees for global frames), None for LONG."""
         handler = self.handlers.get(command)
-        return handler(params) if handler else MavResult.UNSUPPORTED
+        if handler is None:
+            return MavResult.UNSUPPORTED
+        self._frame = frame
+        return handler(params)
 
     def arm_disarm(self, params: Params) -> int:
         arm, force = params[0], params[1] == FORCE_MAGIC
@@ -63,6 +70,37 @@ class CommandHandlers:
         if math.isfinite(altitude_amsl):
             world_z = altitude_amsl - self.vehicle.origin.altitude_amsl_m
         return self.vehicle.autopilot.takeoff(world_z_m=world_z)
+
+    def reposition(self, params: Params) -> int:
+        """DO_REPOSITION (MAVSDK goto_location): param4 yaw (rad, NaN keeps), 5/6 lat/lon, 7 alt.
+
+        The altitude is AMSL, or above home for a COMMAND_INT in a relative frame.
+        """
+        v = self.vehicle
+        lat, lon, alt = params[4], params[5], params[6]
+        if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0.0 and lon == 0.0):
+            lat = lon = math.nan
+        origin = v.origin
+        relative = self._frame in (3, 6, 11)  # GLOBAL_RELATIVE_ALT(_INT), TERRAIN_ALT_INT
+        amsl = origin.altitude_amsl_m + v.autopilot.home_m[2] + alt if relative else alt
+        x, y, z = origin.world_from_geodetic(
+            lat if lat == lat else origin.latitude_deg,
+            lon if lon == lon else origin.longitude_deg,
+            amsl if amsl == amsl else origin.altitude_amsl_m,
+        )
+        if lat != lat:
+            x = y = math.nan
+        if amsl != amsl:
+            z = math.nan
+        yaw_ned = params[3]
+        yaw = math.pi / 2 - yaw_ned if math.isfinite(yaw_ned) else math.nan
+        return v.autopilot.reposition(x, y, z, yaw)
+
+    def terminate(self, params: Params) -> int:
+        """DO_FLIGHTTERMINATION (MAVSDK action.terminate): motors off at once, in the air too."""
+        if params[0] < 0.5:
+            return MavResult.ACCEPTED
+        return self.vehicle.autopilot.terminate()
 
     def land(self, params: Params) -> int:
         return self.vehicle.autopilot.land()

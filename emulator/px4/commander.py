@@ -174,6 +174,13 @@ class Commander:
         self.disarm("command")
         return MavResult.ACCEPTED
 
+    def terminate(self) -> None:
+        """Flight termination: motors off, whatever the state (it falls)."""
+        was_armed = self.armed
+        self.armed = False
+        if was_armed:
+            self.on_status(Severity.CRITICAL, "Flight termination active")
+
     def disarm(self, reason: str) -> None:
         self.armed = False
         self.on_status(Severity.INFO, f"Disarmed by {reason}")

@@ -40,11 +40,12 @@ from emulator.mavlink_frames import (
     normalised_quaternion,
     world_euler_from_quaternion_ned,
 )
-from emulator.px4 import modes
+from emulator.px4 import modes, position_targets
 from emulator.px4.autopilot import EstimateFn, Px4Autopilot
 from emulator.px4.command_handlers import CommandHandlers
 from emulator.px4.commander import MavResult, Severity
 from emulator.px4.land_detector import LandedState
+from emulator.px4.mavlink_params import ParamProtocol
 from emulator.px4.modes import Px4Mode
 from emulator.px4.params import Px4Params
 from emulator.px4.streams import TelemetryStreams
@@ -213,6 +214,7 @@ class EmulatedPx4:
             self.count_sent,
         )
         self.commands = CommandHandlers(self)
+        self.params_protocol = ParamProtocol(self.autopilot, self._encoder, self.count_sent)
         self._parser = self._new_parser()
         self._transport: asyncio.DatagramTransport | None = None
         self._closed: asyncio.Future[None] | None = None
@@ -461,10 +463,26 @@ class EmulatedPx4:
             self._on_command(message, tuple(getattr(message, f"param{i}") for i in range(1, 8)))
         elif kind == "COMMAND_INT":
             m = message
-            params = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
-            self._on_command(message, params)
+            x, y = float(m.x), float(m.y)
+            if m.frame in position_targets.GLOBAL_FRAMES or m.frame in (0, 3, 10):
+                x, y = x * 1e-7, y * 1e-7  # degrees × 1e7, as PX4's receiver converts
+            params = (m.param1, m.param2, m.param3, m.param4, x, y, m.z)
+            self._on_command(message, params, m.frame)
         elif kind == "SET_ATTITUDE_TARGET":
             self._on_attitude_target(message)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._on_position_target(message, is_global=False)
+        elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
+            self._on_position_target(message, is_global=True)
+        elif kind == "PARAM_REQUEST_LIST":
+            if self._addressed_to_us(message.target_system, message.target_component):
+                self.params_protocol.request_list()
+        elif kind == "PARAM_REQUEST_READ":
+            if self._addressed_to_us(message.target_system, message.target_component):
+                self.params_protocol.request_read(message.param_id, message.param_index)
+        elif kind == "PARAM_SET":
+            if self._addressed_to_us(message.target_system, message.target_component):
+                self.params_protocol.set(message.param_id, message.param_value, message.param_type)
         elif kind == "HEARTBEAT":
             stats.peer_heartbeats += 1
         elif kind == "PING":
@@ -520,6 +538,47 @@ class EmulatedPx4:
             assert rates is not None
             self.autopilot.offboard_rates(now, rates, thrust)
 
+    def _on_position_target(self, m: mavlink.MAVLink_message, is_global: bool) -> None:
+        if not self._addressed_to_us(m.target_system, m.target_component):
+            return
+        ap = self.autopilot
+        velocity = (m.vx, m.vy, m.vz)
+        accel = (m.afx, m.afy, m.afz)
+        if is_global:
+            target = position_targets.global_target(
+                m.coordinate_frame,
+                m.type_mask,
+                m.lat_int,
+                m.lon_int,
+                m.alt,
+                velocity,
+                accel,
+                m.yaw,
+                m.yaw_rate,
+                self.origin,
+                ap.home_m,
+            )
+        else:
+            e = ap.reported()  # PX4's local frame is its estimate
+            target = position_targets.local_target(
+                m.coordinate_frame,
+                m.type_mask,
+                (m.x, m.y, m.z),
+                velocity,
+                accel,
+                m.yaw,
+                m.yaw_rate,
+                e.position_m,
+                e.yaw_rad,
+                self.local_origin_m,
+            )
+        if target is None:
+            self._stats.setpoints_rejected += 1
+            return
+        self._stats.setpoints += 1
+        setpoint, yaw_rate = target
+        ap.offboard_trajectory(self.now(), setpoint, yaw_rate)
+
     def _on_ping(self, m: mavlink.MAVLink_ping_message) -> None:
         if m.target_system == 0 and m.target_component == 0:
             self._encoder.ping_send(m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent())
@@ -527,15 +586,18 @@ class EmulatedPx4:
 
     def _on_timesync(self, m: mavlink.MAVLink_timesync_message) -> None:
         if m.tc1 == 0:
-            self._encoder.timesync_send(round(self.now() * 1e9), m.ts1)
+            boot_ns = round((self.now() - self._boot_t_s) * 1e9)  # PX4 answers in its boot time
+            self._encoder.timesync_send(max(0, boot_ns), m.ts1)
             self.count_sent()
 
-    def _on_command(self, m: mavlink.MAVLink_message, params: tuple[float, ...]) -> None:
+    def _on_command(
+        self, m: mavlink.MAVLink_message, params: tuple[float, ...], frame: int | None = None
+    ) -> None:
         if not self._addressed_to_us(m.target_system, m.target_component):
             return
         name = mavlink.enums["MAV_CMD"].get(m.command)
         self._stats.commands[name.name if name else str(m.command)] += 1
-        result = self.commands.handle(m.command, params)
+        result = self.commands.handle(m.command, params, frame)
         if result == MavResult.DENIED:
             self._stats.commands_denied += 1
         elif result == MavResult.UNSUPPORTED:

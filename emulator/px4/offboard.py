@@ -7,7 +7,12 @@ entered, and stays, only while one does). Forms taken so far: an attitude
 ``set_attitude``; in process ``Px4Autopilot.offboard_attitude``) flown
 straight by the attitude loop, and body rates + thrust (MAVSDK's
 ``set_attitude_rate``), integrated to an attitude from the one held when
-Offboard was entered. All in project frames (world ENU, body FLU).
+Offboard was entered; and a trajectory setpoint (SET_POSITION_TARGET_LOCAL_NED
+/ GLOBAL_INT: position, velocity, acceleration in any combination, yaw or
+yaw rate; MAVSDK's ``set_position_ned``, ``set_velocity_ned``,
+``set_velocity_body``, ``set_acceleration_ned``...) flown by PX4's position
+controller with its limits, as FlightTaskOffboard hands it on. All in
+project frames (world ENU, body FLU).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import math
 from companion.messages import AttitudeSetpoint
 from emulator.px4.commander import OFFBOARD_MIN_RATE_HZ
 from emulator.px4.params import Px4Params
+from emulator.px4.position_control import TrajectorySetpoint
 from emulator.quadrotor import wrap_angle
 
 Vec3 = tuple[float, float, float]
@@ -43,7 +49,16 @@ def euler_rates_from_body_rates(roll: float, pitch: float, rates: Vec3) -> Vec3:
 class Offboard:
     """The offboard setpoint of one vehicle and the stream it arrives in."""
 
-    __slots__ = ("_previous_t_s", "_rate_attitude", "attitude", "last_t_s", "rates", "thrust")
+    __slots__ = (
+        "_previous_t_s",
+        "_rate_attitude",
+        "attitude",
+        "last_t_s",
+        "rates",
+        "thrust",
+        "trajectory",
+        "yaw_rate_radps",
+    )
 
     def __init__(self) -> None:
         self.last_t_s = -math.inf
@@ -52,10 +67,12 @@ class Offboard:
         self.rates: Vec3 | None = None
         self.thrust = 0.0
         self._rate_attitude: Vec3 | None = None
+        self.trajectory: TrajectorySetpoint | None = None
+        self.yaw_rate_radps = math.nan
 
     @property
     def has_setpoint(self) -> bool:
-        return self.attitude is not None or self.rates is not None
+        return self.attitude is not None or self.rates is not None or self.trajectory is not None
 
     def _arrived(self, t_s: float) -> None:
         self._previous_t_s, self.last_t_s = self.last_t_s, t_s
@@ -63,15 +80,30 @@ class Offboard:
     def set_attitude(self, t_s: float, setpoint: AttitudeSetpoint) -> None:
         """An attitude + thrust setpoint (thrust clamped to 0..1 by the airframe)."""
         self._arrived(t_s)
-        self.attitude, self.rates = setpoint, None
+        self.attitude, self.rates, self.trajectory = setpoint, None, None
         self.thrust = setpoint.thrust
         self._rate_attitude = None
 
     def set_rates(self, t_s: float, rates_flu: Vec3, thrust: float) -> None:
         """Body rates (FLU, rad/s) + thrust."""
         self._arrived(t_s)
-        self.attitude, self.rates = None, rates_flu
+        self.attitude, self.rates, self.trajectory = None, rates_flu, None
         self.thrust = thrust
+
+    def set_trajectory(
+        self, t_s: float, setpoint: TrajectorySetpoint, yaw_rate_radps: float = math.nan
+    ) -> None:
+        """A position / velocity / acceleration setpoint (NaN: not controlled), world ENU.
+
+        ``setpoint.yaw_rad`` NaN with a finite ``yaw_rate_radps`` turns at that
+        rate (world, counter-clockwise); both NaN keeps the heading.
+        """
+        self._arrived(t_s)
+        previous = self.trajectory
+        if setpoint.yaw_rad != setpoint.yaw_rad and previous is not None:
+            setpoint.yaw_rad = previous.yaw_rad  # keeps integrating a yaw rate
+        self.attitude, self.rates, self.trajectory = None, None, setpoint
+        self.yaw_rate_radps = yaw_rate_radps
 
     def stream_ok(self, now_s: float, params: Px4Params) -> bool:
         """PX4's offboard availability: the last two setpoints < 1/2 Hz apart, the last fresh."""

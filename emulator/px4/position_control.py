@@ -24,8 +24,8 @@ from emulator.px4.params import Px4Params
 from emulator.quadrotor import GRAVITY_MPS2
 
 NAN = math.nan
-_INTEGRAL_LIMIT = 2.0
-"""|∫ velocity error dt| per axis, m: anti-windup of the velocity integrator."""
+_VERTICAL_INTEGRAL_LIMIT_MPS2 = GRAVITY_MPS2
+"""PX4 bounds the vertical velocity integrator by one g (PositionControl::_velocityControl)."""
 
 
 @dataclass(slots=True)
@@ -102,23 +102,28 @@ class PositionControl:
         vertical_velocity = sp.z_m == sp.z_m or sp.vz_mps == sp.vz_mps
 
         # Velocity → acceleration (PI); a feed-forward acceleration adds to it.
+        # The integrators hold acceleration (PX4's _vel_int): I × ∫ error dt. Horizontally they
+        # are bounded by what the tilt limit can deliver (PX4's anti-reset windup stops them
+        # where the tilt saturates), vertically by one g.
+        tilt_max_deg = min(p.mpc_tiltmax_air_deg, max_tilt_deg)
+        xy_limit = GRAVITY_MPS2 * math.tan(math.radians(tilt_max_deg))
         ax = ay = az = 0.0
         if horizontal_velocity:
             ex, ey = vx_sp - vx, vy_sp - vy
-            self._ix = max(-_INTEGRAL_LIMIT, min(_INTEGRAL_LIMIT, self._ix + ex * dt))
-            self._iy = max(-_INTEGRAL_LIMIT, min(_INTEGRAL_LIMIT, self._iy + ey * dt))
-            ax = p.mpc_xy_vel_p_acc * ex + p.mpc_xy_vel_i_acc * self._ix
-            ay = p.mpc_xy_vel_p_acc * ey + p.mpc_xy_vel_i_acc * self._iy
+            i = p.mpc_xy_vel_i_acc * dt
+            self._ix = max(-xy_limit, min(xy_limit, self._ix + i * ex))
+            self._iy = max(-xy_limit, min(xy_limit, self._iy + i * ey))
+            ax = p.mpc_xy_vel_p_acc * ex + self._ix
+            ay = p.mpc_xy_vel_p_acc * ey + self._iy
         if vertical_velocity:
             ez = vz_sp - vz
-            self._iz = max(-_INTEGRAL_LIMIT, min(_INTEGRAL_LIMIT, self._iz + ez * dt))
-            az = p.mpc_z_vel_p_acc * ez + p.mpc_z_vel_i_acc * self._iz
+            limit = _VERTICAL_INTEGRAL_LIMIT_MPS2
+            self._iz = max(-limit, min(limit, self._iz + p.mpc_z_vel_i_acc * dt * ez))
+            az = p.mpc_z_vel_p_acc * ez + self._iz
         ax += _finite_or_zero(sp.ax_mps2)
         ay += _finite_or_zero(sp.ay_mps2)
         az += _finite_or_zero(sp.az_mps2)
-        return attitude_from_acceleration(
-            ax, ay, az, sp.yaw_rad, hover_thrust, min(p.mpc_tiltmax_air_deg, max_tilt_deg)
-        )
+        return attitude_from_acceleration(ax, ay, az, sp.yaw_rad, hover_thrust, tilt_max_deg)
 
 
 def attitude_from_acceleration(
