@@ -26,7 +26,24 @@ import cv2
 import numpy as np
 
 from companion.messages import CameraFrame, RoverState, Vec3
+from emulator.camera_effects import (
+    GLARE_STRENGTH,
+    ExposureSteps,
+    FieldCamera,
+    apply_blur,
+    clip_to_rectangle,
+    glare_xy,
+    motion_blur_kernel,
+    uav_shadow_xy,
+)
+from emulator.camera_lens import densify
 from emulator.camera_model import PinholeCamera
+from emulator.camera_scenery import (
+    PHOTO_GROUND_PX_PER_M,
+    PHOTO_TILE_SHAPE,
+    TEXTURES,
+    photo_ground_texture,
+)
 from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec
 
 BGR = tuple[int, int, int]
@@ -76,6 +93,62 @@ class RoverBody:
 
 
 _Fill = tuple[np.ndarray, BGR, bool]  # fixed-point pixel vertices, colour, convex
+_PAD_EDGE_PIECES = 6  # a distorting lens bends the pad's edges: each drawn as six segments
+_SKY_EDGE_PIECES = 8
+
+
+@dataclass(frozen=True, slots=True)
+class _TextureFill:
+    """A photograph warped onto a world plane, drawn inside its (fixed-point) outline."""
+
+    points: np.ndarray
+    texture: np.ndarray
+    homography: np.ndarray  # texture pixels → frame pixels
+
+
+@dataclass(frozen=True, slots=True)
+class _ShadeFill:
+    """A region whose pixels are darkened (``lift`` < 0: × (1 + lift)) or lifted toward white."""
+
+    points: np.ndarray
+    lift: float
+
+
+_AnyFill = _Fill | _TextureFill | _ShadeFill
+
+
+def _fill_points(fill: _AnyFill) -> np.ndarray:
+    return fill[0] if isinstance(fill, tuple) else fill.points
+
+
+def _draw_special(box: np.ndarray, fill: _TextureFill | _ShadeFill, x0: int, y0: int) -> None:
+    """Draw a textured or shading fill into ``box`` (whose top-left is frame pixel (x0, y0))."""
+    h, w = box.shape[:2]
+    local = fill.points - np.array([x0 << _SHIFT_BITS, y0 << _SHIFT_BITS], np.int32)
+    bx, by, bw, bh = cv2.boundingRect(local)
+    sx0, sy0 = max(bx >> _SHIFT_BITS, 0), max(by >> _SHIFT_BITS, 0)
+    sx1 = min(((bx + bw) >> _SHIFT_BITS) + 2, w)
+    sy1 = min(((by + bh) >> _SHIFT_BITS) + 2, h)
+    if sx1 <= sx0 or sy1 <= sy0:
+        return
+    region = box[sy0:sy1, sx0:sx1]
+    mask = np.zeros(region.shape[:2], np.uint8)
+    origin = np.array([sx0 << _SHIFT_BITS, sy0 << _SHIFT_BITS], np.int32)
+    cv2.fillPoly(mask, [local - origin], 255, cv2.LINE_8, _SHIFT_BITS)
+    if isinstance(fill, _TextureFill):
+        shift = np.array([[1.0, 0.0, -(x0 + sx0)], [0.0, 1.0, -(y0 + sy0)], [0.0, 0.0, 1.0]])
+        warped = cv2.warpPerspective(
+            fill.texture, shift @ fill.homography, (sx1 - sx0, sy1 - sy0), flags=cv2.INTER_LINEAR
+        )
+        cv2.copyTo(warped, mask, region)
+        return
+    inside = mask.astype(bool)
+    pixels = region[inside].astype(np.float32)
+    if fill.lift < 0.0:
+        pixels *= 1.0 + fill.lift
+    else:
+        pixels += (255.0 - pixels) * fill.lift
+    region[inside] = pixels.astype(np.uint8)
 
 
 def _fixed(pixels: np.ndarray) -> np.ndarray:
@@ -172,14 +245,13 @@ class CameraRenderer:
 
     # Indices into the rover-frame points built in __init__: the box corners
     # (bottom 0..3, top 4..7, each ordered (x−, y−), (x−, y+), (x+, y−),
-    # (x+, y+)), then the pad's 4 corners, then the disc's outline.
+    # (x+, y+)), then the pad's outline (4 corners, densified under a lens),
+    # then the disc's outline (``_PAD`` and ``_DISC``, set in __init__).
     _TOP = np.array([4, 6, 7, 5])
     _FRONT = np.array([2, 3, 7, 6])
     _BACK = np.array([0, 4, 5, 1])
     _LEFT = np.array([1, 5, 7, 3])
     _RIGHT = np.array([0, 2, 6, 4])
-    _PAD = slice(8, 12)
-    _DISC = slice(12, 12 + _CIRCLE_VERTICES)
 
     def __init__(
         self,
@@ -194,8 +266,10 @@ class CameraRenderer:
         sensor_noise_std: float = 3.0,
         gain_std: float = 0.12,
         gain_tau_s: float = 4.0,
+        field: FieldCamera | None = None,
     ) -> None:
         self.model = PinholeCamera.from_spec(camera)
+        self.field = field
         self._disturbance = disturbance
         self._rng = rng
         self._shape = (camera.height_px, camera.width_px)
@@ -205,7 +279,10 @@ class CameraRenderer:
         self._last_t_s = 0.0
         self._seq = 0
 
-        self._texture = _ground_texture()
+        photo = field is not None and field.photo_ground
+        self._texture = photo_ground_texture() if photo else _ground_texture()
+        self._tile_shape = PHOTO_TILE_SHAPE if photo else _TEXTURE_SHAPE
+        self._ground_px_per_m = PHOTO_GROUND_PX_PER_M if photo else GROUND_TEXTURE_PX_PER_M
         self._noise = _sensor_noise(self._shape, float(sensor_noise_std))
 
         # Rover-frame geometry, origin at the pad's top centre, x along the heading.
@@ -213,9 +290,27 @@ class CameraRenderer:
         self._half_body = (half_l, half_w)
         box = [[x, y, z] for z in (-h, 0.0) for x in (-half_l, half_l) for y in (-half_w, half_w)]
         p = rover.pad_size_m / 2.0
-        pad = [[-p, -p, 0.0], [p, -p, 0.0], [p, p, 0.0], [-p, p, 0.0]]
+        pad = np.array([[-p, -p, 0.0], [p, -p, 0.0], [p, p, 0.0], [-p, p, 0.0]])
+        lens = field.lens if field is not None else None
+        self._lens = lens if lens is not None and lens.active else None
+        if self._lens is not None:
+            pad = densify(pad, _PAD_EDGE_PIECES)
         disc = _circle(TARGET_DIAMETER_M / 2.0)
-        self._rover_points = np.concatenate([np.array(box), np.array(pad), disc])
+        self._PAD = slice(8, 8 + len(pad))
+        self._DISC = slice(8 + len(pad), 8 + len(pad) + _CIRCLE_VERTICES)
+        self._rover_points = np.concatenate([np.array(box), pad, disc])
+        self._sky_frame = self._visible_pinhole_frame()
+        self._exposure_steps: ExposureSteps | None = None
+        self._clutter: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._last_pad_px: tuple[float, np.ndarray] | None = None
+        if field is not None:
+            rng_field = np.random.default_rng(field.seed_sequence)
+            self._exposure_steps = ExposureSteps(
+                field.exposure_step_std, field.exposure_step_rate_hz, rng_field
+            )
+            for plane in field.clutter:
+                texture = TEXTURES[plane.texture]()
+                self._clutter.append((plane.outline_m(), plane.texture_to_plane(), texture))
         self._distractors = [
             (np.asarray(d.centre_m, dtype=float) + _circle(d.radius_m), d.colour_bgr)
             for d in distractors
@@ -244,6 +339,8 @@ class CameraRenderer:
     ) -> CameraFrame | None:
         """The frame captured at ``t_s``, or None when the scenario's frame dropout strikes."""
         gain = self._exposure_gain(t_s)
+        if self._exposure_steps is not None:
+            gain = min(2.0, max(0.3, gain * self._exposure_steps.gain(t_s)))
         seq = self._seq
         self._seq += 1
         if self._disturbance.frame_dropout > 0.0 and (
@@ -256,29 +353,127 @@ class CameraRenderer:
 
         cam = np.asarray(uav_position_m, dtype=float)
         R_wc = self.model.camera_to_world_rotation(roll, pitch, yaw)
-        fills: list[_Fill] = []
+        fills: list[_AnyFill] = []
         sky = self._sky_polygon(R_wc)
         if sky is not None:
             fills.append((_fixed(sky), SKY_BGR, False))
+        for outline_w, plane, texture in self._clutter:
+            self._project_texture(fills, outline_w, plane, texture, cam, R_wc)
         for points_w, colour in self._distractors:
             self._project(fills, points_w, [(slice(None), colour)], cam, R_wc)
+        first_rover_fill = len(fills)
         self._project_rover(fills, cam, R_wc, rover_state, jitter)
+        blur = None
+        if self.field is not None:
+            self._project_sun(fills, cam, R_wc, rover_state)
+            kernel = self._blur_kernel(t_s, cam, R_wc, rover_state)
+            rover_box = self._fills_box(fills[first_rover_fill:])
+            if kernel is not None and rover_box is not None:
+                blur = (kernel, rover_box)
         for points_w, colour in self._occluders:
             self._project(fills, points_w, [(slice(None), colour)], cam, R_wc, convex=False)
-        image = self._compose(self._ground_window(cam, yaw), fills, gain)
+        image = self._compose(self._ground_window(cam, yaw), fills, gain, blur)
         return CameraFrame(t_s=t_s, image_bgr=image, seq=seq)
+
+    def _project_texture(
+        self,
+        fills: list[_AnyFill],
+        outline_w: np.ndarray,
+        plane: np.ndarray,
+        texture: np.ndarray,
+        cam: np.ndarray,
+        R_wc: np.ndarray,
+    ) -> None:
+        """A textured world plane: its outline (clipped to the near plane) and its homography."""
+        outline_c = (outline_w - cam) @ R_wc
+        if outline_c[:, 2].max() < _NEAR_M:
+            return
+        if outline_c[:, 2].min() < _NEAR_M:
+            outline_c = _clip_near(outline_c)
+            if len(outline_c) < 3:
+                return
+        # Texture → frame: the homography through the texture's four corners as the lens
+        # images them (exact for the pinhole, the lens's bend spread evenly over the object).
+        th, tw = texture.shape[:2]
+        corners_t = np.array([[0.0, 0.0, 1.0], [tw, 0.0, 1.0], [tw, th, 1.0], [0.0, th, 1.0]])
+        corners_c = (corners_t @ plane.T - cam) @ R_wc
+        if corners_c[:, 2].min() >= _NEAR_M:
+            homography = cv2.getPerspectiveTransform(
+                corners_t[:, :2].astype(np.float32), self._pixels(corners_c).astype(np.float32)
+            )
+        else:
+            m = self.model
+            k = np.array([[m.focal_px, 0.0, m.cx_px], [0.0, m.focal_px, m.cy_px], [0, 0, 1.0]])
+            shifted = plane.copy()
+            shifted[:, 2] -= cam
+            homography = k @ R_wc.T @ shifted
+        fills.append(_TextureFill(_fixed(self._pixels(outline_c)), texture, homography))
+
+    def _project_sun(
+        self, fills: list[_AnyFill], cam: np.ndarray, R_wc: np.ndarray, rover: RoverState
+    ) -> None:
+        """The UAV's shadow and the sun's glare where they fall on the rover's top."""
+        field = self.field
+        assert field is not None
+        sun = field.sun_direction
+        pad_z = rover.position_m[2]
+        c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
+        rx, ry = rover.position_m[0], rover.position_m[1]
+        half_l, half_w = self._half_body
+        for outline, lift in (
+            (uav_shadow_xy(cam, pad_z, sun), -field.shadow_depth),
+            (glare_xy(cam, pad_z, sun, field.glare_lobe_deg), GLARE_STRENGTH),
+        ):
+            if outline is None or lift == 0.0:
+                continue
+            # Into the rover's frame, cut to its top, back into the world at the pad's height.
+            dx, dy = outline[:, 0] - rx, outline[:, 1] - ry
+            local = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+            cut = clip_to_rectangle(local, half_l, half_w)
+            if len(cut) < 3:
+                continue
+            world = np.empty((len(cut), 3))
+            world[:, 0] = rx + c * cut[:, 0] - s * cut[:, 1]
+            world[:, 1] = ry + s * cut[:, 0] + c * cut[:, 1]
+            world[:, 2] = pad_z
+            points_c = (world - cam) @ R_wc
+            if points_c[:, 2].min() >= _NEAR_M:
+                fills.append(_ShadeFill(_fixed(self._pixels(points_c)), lift))
+
+    def _blur_kernel(
+        self, t_s: float, cam: np.ndarray, R_wc: np.ndarray, rover: RoverState
+    ) -> np.ndarray | None:
+        """Motion blur from the pad's pixel velocity since the last frame × the exposure time."""
+        field = self.field
+        assert field is not None
+        centre_c = (np.asarray(rover.position_m, dtype=float) - cam) @ R_wc
+        if centre_c[2] < _NEAR_M:
+            self._last_pad_px = None
+            return None
+        pixel = self._pixels(centre_c[None, :])[0]
+        last, self._last_pad_px = self._last_pad_px, (t_s, pixel)
+        if last is None or t_s <= last[0] or field.exposure_time_s <= 0.0:
+            return None
+        velocity = (pixel - last[1]) / (t_s - last[0])
+        return motion_blur_kernel(velocity * field.exposure_time_s)
 
     def _ground_window(self, cam: np.ndarray, yaw: float) -> np.ndarray:
         """The ground texture's window under the camera (a read-only view), slid with the UAV."""
-        th, tw = _TEXTURE_SHAPE
+        th, tw = self._tile_shape
         forward = cam[0] * math.cos(yaw) + cam[1] * math.sin(yaw)
         left = -cam[0] * math.sin(yaw) + cam[1] * math.cos(yaw)
-        oy = round(-forward * GROUND_TEXTURE_PX_PER_M) % th
-        ox = round(-left * GROUND_TEXTURE_PX_PER_M) % tw
+        oy = round(-forward * self._ground_px_per_m) % th
+        ox = round(-left * self._ground_px_per_m) % tw
         h, w = self._shape
         return self._texture[oy : oy + h, ox : ox + w]
 
-    def _compose(self, ground: np.ndarray, fills: list[_Fill], gain: float) -> np.ndarray:
+    def _compose(
+        self,
+        ground: np.ndarray,
+        fills: list[_AnyFill],
+        gain: float,
+        blur: tuple[np.ndarray, tuple[int, int, int, int]] | None = None,
+    ) -> np.ndarray:
         """Exposure and sensor noise over the ground, and the filled polygons, in one pass.
 
         The frame is ``gain · scene + noise`` per pixel (``cv2.addWeighted``,
@@ -313,21 +508,37 @@ class CameraRenderer:
         box = image[y0:y1, x0:x1]
         np.copyto(box, ground[y0:y1, x0:x1])
         origin = np.array([x0 << _SHIFT_BITS, y0 << _SHIFT_BITS], np.int32)
-        for points, colour, convex in fills:
+        for fill in fills:
+            if not isinstance(fill, tuple):
+                _draw_special(box, fill, x0, y0)
+                continue
+            points, colour, convex = fill
             local = points - origin
             if convex:
                 cv2.fillConvexPoly(box, local, colour, cv2.LINE_AA, _SHIFT_BITS)
             else:
                 cv2.fillPoly(box, [local], colour, cv2.LINE_AA, _SHIFT_BITS)
+        if blur is not None:
+            # Smeared around the rover only: what the detector looks at (static scenery
+            # blurs with the camera alone, and smearing the whole box cost 3 ms a frame).
+            kernel, (bx0, by0, bx1, by1) = blur
+            margin = kernel.shape[0]
+            apply_blur(
+                box[
+                    max(by0 - y0 - margin, 0) : max(by1 - y0 + margin, 0),
+                    max(bx0 - x0 - margin, 0) : max(bx1 - x0 + margin, 0),
+                ],
+                kernel,
+            )
         cv2.addWeighted(box, gain, noise[y0:y1, x0:x1], 1.0, offset, dst=box)
         return image
 
-    def _fills_box(self, fills: list[_Fill]) -> tuple[int, int, int, int] | None:
+    def _fills_box(self, fills: list[_AnyFill]) -> tuple[int, int, int, int] | None:
         """(x0, y0, x1, y1) in the frame holding every fill, or None when none reaches it."""
         if not fills:
             return None
         h, w = self._shape
-        bx, by, bw, bh = cv2.boundingRect(np.concatenate([points for points, _, _ in fills]))
+        bx, by, bw, bh = cv2.boundingRect(np.concatenate([_fill_points(f) for f in fills]))
         # Anti-aliased edges reach a pixel past a vertex: grow the box by two.
         x0 = max(bx >> _SHIFT_BITS, 2) - 2
         y0 = max(by >> _SHIFT_BITS, 2) - 2
@@ -338,8 +549,7 @@ class CameraRenderer:
     def _sky_polygon(self, R_wc: np.ndarray) -> np.ndarray | None:
         """The part of the image whose rays point upwards: the frame cut by the horizon."""
         m = self.model
-        h, w = self._shape
-        corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+        corners = self._sky_frame
         # World z of the ray through (u, v) is linear in (u, v): a·u + b·v + c.
         a = R_wc[2, 0] / m.focal_px
         b = R_wc[2, 1] / m.focal_px
@@ -348,7 +558,7 @@ class CameraRenderer:
         if max(up) <= 0.0:
             return None
         if min(up) > 0.0:
-            return corners
+            return self._lens_outline(corners)
         kept = []
         for i in range(4):
             j = (i + 1) % 4
@@ -357,11 +567,28 @@ class CameraRenderer:
             if (up[i] > 0.0) != (up[j] > 0.0):
                 s = up[i] / (up[i] - up[j])
                 kept.append(corners[i] + s * (corners[j] - corners[i]))
-        return np.array(kept)
+        return self._lens_outline(np.array(kept))
+
+    def _lens_outline(self, pixels: np.ndarray) -> np.ndarray:
+        """A pinhole-pixel polygon as the lens draws it (edges bent), or itself without a lens."""
+        if self._lens is None:
+            return pixels
+        return self._lens.distort(densify(pixels, _SKY_EDGE_PIECES))
+
+    def _visible_pinhole_frame(self) -> np.ndarray:
+        """The pinhole-pixel rectangle that the lens maps onto (at least) the whole frame."""
+        h, w = self._shape
+        corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+        if self._lens is None:
+            return corners
+        border = self._lens.undistort(densify(corners, 16))
+        x0, y0 = border.min(axis=0)
+        x1, y1 = border.max(axis=0)
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
 
     def _project_rover(
         self,
-        fills: list[_Fill],
+        fills: list[_AnyFill],
         cam: np.ndarray,
         R_wc: np.ndarray,
         rover: RoverState,
@@ -391,7 +618,7 @@ class CameraRenderer:
 
     def _project(
         self,
-        fills: list[_Fill],
+        fills: list[_AnyFill],
         points_w: np.ndarray,
         polygons: Sequence[tuple[Indices, BGR]],
         cam: np.ndarray,
@@ -426,4 +653,4 @@ class CameraRenderer:
         m = self.model
         pixels = points_c[:, :2] * (m.focal_px / points_c[:, 2:3])
         pixels += (m.cx_px, m.cy_px)
-        return pixels
+        return pixels if self._lens is None else self._lens.distort(pixels)

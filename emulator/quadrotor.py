@@ -20,28 +20,18 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from companion.control.ground_effect import ground_effect_factor
 from companion.messages import AttitudeSetpoint, VehicleTelemetry
+from emulator.realism.autopilot_estimate import flown_setpoint
 from emulator.realism.spec import IDEAL, RealismSpec
 from emulator.scenario import VehicleSpec
 
 GRAVITY_MPS2 = 9.80665
-GROUND_EFFECT_MIN_HEIGHT_PER_RADIUS = 0.5
-"""Below z = r/2 the ground-effect formula is held at its value there (×4/3): Cheeseman and
-Bennett's image-rotor model is validated down to about half a radius, and below it the
-formula's pole at z = r/4 is no physics (the skids touch first)."""
-
-
-def ground_effect_factor(rotor_radius_m: float, height_m: float) -> float:
-    """Thrust in ground effect over thrust out of it: 1 / (1 − (r / 4z)²), z held ≥ r/2."""
-    if rotor_radius_m <= 0.0:
-        return 1.0
-    z = max(height_m, GROUND_EFFECT_MIN_HEIGHT_PER_RADIUS * rotor_radius_m)
-    ratio = rotor_radius_m / (4.0 * z)
-    return 1.0 / (1.0 - ratio * ratio)
 
 
 def wrap_angle(angle_rad: float) -> float:
@@ -79,11 +69,30 @@ class PointMassQuadrotor:
     """One emulated airframe; ``step`` advances it by one physics step."""
 
     def __init__(
-        self, spec: VehicleSpec, state: QuadrotorState, realism: RealismSpec = IDEAL
+        self,
+        spec: VehicleSpec,
+        state: QuadrotorState,
+        realism: RealismSpec = IDEAL,
+        *,
+        attitude_error: Callable[[float], tuple[float, float, float]] | None = None,
+        surface_height: Callable[[float, float, float], float] | None = None,
+        surface_top_m: float = math.inf,
     ) -> None:
+        """``realism`` sets delay, drift and ground effect (SPEC §5.6).
+
+        ``attitude_error(t)`` is the autopilot's believed − true attitude
+        (``emulator.realism.autopilot_estimate``): the attitude loop holds the
+        setpoint in its believed frame, so it flies to setpoint − error.
+        ``surface_height(x, y, t)`` is the height of what lies below (pad or
+        ground), asked only for ground effect and only within four rotor radii
+        above ``surface_top_m`` (nothing reaches higher).
+        """
         self.spec = spec
         self.state = state
         self.realism = realism
+        self.attitude_error = attitude_error
+        self.surface_height = surface_height
+        self._ground_effect_ceiling_m = surface_top_m + 4.0 * realism.rotor_radius_m
         self.t_s = 0.0
         self._delayed: deque[tuple[float, AttitudeSetpoint]] = deque()
         self._active: AttitudeSetpoint | None = None
@@ -134,6 +143,16 @@ class PointMassQuadrotor:
         s, spec = self.state, self.spec
         if self.realism.attitude_delay_s > 0.0:
             setpoint = self._delay(setpoint)
+        if self.attitude_error is not None:
+            setpoint = flown_setpoint(setpoint, self.attitude_error(self.t_s))
+        if (
+            height_above_surface_m is None
+            and self.surface_height is not None
+            and self.realism.rotor_radius_m > 0.0
+            and float(s.position_m[2]) < self._ground_effect_ceiling_m
+        ):
+            px, py, pz = s.position_m.tolist()
+            height_above_surface_m = pz - self.surface_height(px, py, self.t_s)
         roll_sp = max(-self._max_tilt_rad, min(self._max_tilt_rad, setpoint.roll_rad))
         pitch_sp = max(-self._max_tilt_rad, min(self._max_tilt_rad, setpoint.pitch_rad))
         s.roll_rad = self._follow(s.roll_rad, roll_sp, self._max_tilt_rate_radps, dt_s)

@@ -101,7 +101,7 @@ class ProjectingDetector:
             pixel[0] + self.rng.normal(0.0, self.noise_px),
             pixel[1] + self.rng.normal(0.0, self.noise_px),
         )
-        return Detection(t, True, noisy, 400.0)
+        return Detection(t, True, noisy)  # a centroid only: no size for the estimator to check
 
 
 def fly(estimator, chase, duration_s, latency_s=0.05, t0_s=0.0, rover=False, frames=True):

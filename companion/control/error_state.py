@@ -18,8 +18,14 @@ The reference depends on the mode:
     error counts ``closing_lookahead_s`` of relative motion on top, so a UAV
     still sliding over the pad is not yet 'there' (faded out over the last
     ``final_height_m``, where the pad is below the camera's view). Once inside the
-    capture radius the reference sits ``sink_m`` below the pad so the UAV
-    touches down instead of approaching the surface asymptotically; the
+    capture radius the reference sinks ``sink_m`` below the pad — by default
+    without end, at the touchdown speed, until the autopilot reports the
+    touchdown: the height above the pad is an estimate (a barometer drifts by
+    half a metre, SPEC §5.6), and a reference that stops at an estimated
+    surface leaves the UAV hovering a hand's width above the real one while
+    the rover drives away — seen in the field profile before this. A UAV
+    that finds itself ``miss_depth_m`` below the pad's top without a
+    touchdown has missed the pad, and climbs back to ``final_height_m``. The
     descent speed itself is bounded by ``vertical_reference``.
 """
 
@@ -38,10 +44,11 @@ from companion.messages import FlightMode, TargetEstimate, VehicleTelemetry
 class GlideCone:
     cone_slope: float = 1.0
     capture_radius_m: float = 0.25
-    sink_m: float = 0.4
+    sink_m: float = math.inf
     closing_lookahead_s: float = 1.0
     final_height_m: float = 0.6
     bearing_blend_m: float = 0.5
+    miss_depth_m: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -124,6 +131,10 @@ def reference_offset(
         closing = math.hypot(rel_v[0], rel_v[1]) * cone.closing_lookahead_s * fade
         gate = max(0.0, horizontal + closing - cone.capture_radius_m)
         target_height = cone.cone_slope * gate if gate > 0.0 else -cone.sink_m
+        if -rel_p[2] < -cone.miss_depth_m:
+            # Below the pad's top with no touchdown reported: the pad is not under us
+            # (a blind descent drifted off it). Climb back to where the camera sees it.
+            target_height = cone.final_height_m
         # The cone is followed both ways (a UAV that falls behind climbs back
         # up to it), but never above the height the descent started from.
         ceiling = -rel_p[2] if hold_height_m is None else hold_height_m

@@ -21,6 +21,7 @@ from companion.control.error_state import (
     error_state,
     rotate_to_heading,
 )
+from companion.control.ground_effect import ground_effect_factor
 from companion.control.sdre_gains import care_gains, closed_form_gains, gain_vector
 from companion.control.sdre_weights import R_DIAG, SdreWeights, q_of_state
 from companion.control.vertical_reference import DescentLimits, VerticalReference
@@ -42,6 +43,8 @@ class ControllerConfig:
     close_track: CloseTrack = field(default_factory=CloseTrack)
     disturbance_tau_s: float = 1.0
     use_care: bool = False
+    rotor_radius_m: float = 0.0
+    """The airframe's rotor radius (0: no ground-effect compensation, see ``ground_effect``)."""
 
 
 class SdreLandingController:
@@ -108,6 +111,12 @@ class SdreLandingController:
             telemetry.yaw_rad,
             cfg.limits,
         )
+        thrust = attitude.thrust
+        if cfg.rotor_radius_m > 0.0 and mode is FlightMode.LAND:
+            factor = ground_effect_factor(cfg.rotor_radius_m, height)
+            thrust = max(cfg.limits.min_thrust, thrust / factor)
+        # The observer is told the thrust before the ground-effect division: the extra lift
+        # the division cancels is not a disturbance it should learn.
         self._last_thrust = attitude.thrust
         command = ControlCommand(
             t_s=telemetry.t_s,
@@ -123,6 +132,6 @@ class SdreLandingController:
             pitch_rad=attitude.pitch_rad,
             yaw_rad=attitude.yaw_rad,
             yaw_rate_radps=attitude.yaw_rate_radps,
-            thrust=attitude.thrust,
+            thrust=thrust,
         )
         return command, setpoint

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import cv2
 import numpy as np
 
 
@@ -37,25 +38,37 @@ class Attitude(NamedTuple):
 
 @dataclass(frozen=True, slots=True)
 class CameraIntrinsics:
-    """A pinhole with square pixels and the principal point at the image centre.
+    """A pinhole with square pixels, and the lens's radial distortion if it was calibrated.
 
-    Built from the horizontal field of view because that is what camera data
-    sheets and the scenario file (SPEC §5.1 ``[camera]``) give; fy = fx
-    fixes the vertical field of view from the aspect ratio.
+    Without a calibration it is built from the horizontal field of view (what
+    camera data sheets and the scenario file, SPEC §5.1 ``[camera]``, give):
+    fy = fx, the principal point at the image centre, no distortion. A real
+    camera is calibrated (OpenCV's ``calibrateCamera``, a checkerboard): then
+    ``focal_px``, ``principal_px`` and the radial ``k1``, ``k2`` are that
+    calibration's numbers — never exactly the lens's own, and the estimator
+    undistorts each detection with them (``undistort``).
     """
 
     width_px: int = 640
     height_px: int = 480
     hfov_deg: float = 90.0
+    focal_px: float | None = None
+    principal_px: tuple[float, float] | None = None
+    k1: float = 0.0
+    k2: float = 0.0
 
     def __post_init__(self) -> None:
         if self.width_px <= 0 or self.height_px <= 0:
             raise ValueError(f"image size must be positive, got {self.width_px}×{self.height_px}")
         if not 0.0 < self.hfov_deg < 180.0:
             raise ValueError(f"hfov_deg must be in (0, 180), got {self.hfov_deg}")
+        if self.focal_px is not None and self.focal_px <= 0.0:
+            raise ValueError(f"focal_px must be positive, got {self.focal_px}")
 
     @property
     def fx_px(self) -> float:
+        if self.focal_px is not None:
+            return self.focal_px
         return 0.5 * self.width_px / math.tan(math.radians(0.5 * self.hfov_deg))
 
     @property
@@ -64,11 +77,25 @@ class CameraIntrinsics:
 
     @property
     def cx_px(self) -> float:
-        return 0.5 * self.width_px
+        return 0.5 * self.width_px if self.principal_px is None else self.principal_px[0]
 
     @property
     def cy_px(self) -> float:
-        return 0.5 * self.height_px
+        return 0.5 * self.height_px if self.principal_px is None else self.principal_px[1]
+
+    @property
+    def distorted(self) -> bool:
+        return self.k1 != 0.0 or self.k2 != 0.0
+
+    def undistort(self, u_px: float, v_px: float) -> tuple[float, float]:
+        """The pinhole pixel of a lens pixel, by OpenCV's iterative undistortion (the identity
+        without distortion coefficients)."""
+        if not self.distorted:
+            return u_px, v_px
+        k = self.matrix()
+        point = np.array([[[u_px, v_px]]], dtype=np.float64)
+        out = cv2.undistortPoints(point, k, np.array([self.k1, self.k2, 0.0, 0.0]), None, None, k)
+        return float(out[0, 0, 0]), float(out[0, 0, 1])
 
     @property
     def vfov_deg(self) -> float:

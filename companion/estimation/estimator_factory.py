@@ -15,7 +15,7 @@ figures, and is logged with it):
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 from companion.estimation.camera_geometry import CameraIntrinsics, MountedCamera
 from companion.estimation.truth import TruthEstimator
@@ -24,6 +24,16 @@ from companion.pipeline import PipelineConfig, TargetEstimator
 from companion.sensing.red_target_detector import RedTargetDetector
 
 ESTIMATOR_NAMES = ("truth", "vision", "cooperative")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A camera's calibrated model, as OpenCV's ``calibrateCamera`` gives it (square pixels)."""
+
+    focal_px: float
+    principal_px: tuple[float, float]
+    k1: float = 0.0
+    k2: float = 0.0
 
 
 class UnknownEstimatorError(ValueError):
@@ -54,11 +64,32 @@ def vision_config(
     tilt_deg: float,
     pad_height_m: float,
     pixel_noise_px: float,
+    calibration: Calibration | None = None,
+    capture_latency_s: float = 0.0,
+    capture_jitter_s: float = 0.0,
 ) -> VisionEstimatorConfig:
-    """The estimator's figures from a camera description (a scenario's ``[camera]``)."""
-    camera = MountedCamera(CameraIntrinsics(width_px, height_px, hfov_deg), tilt_deg)
+    """The estimator's figures from a camera description (a scenario's ``[camera]``).
+
+    ``calibration`` is the camera's measured model where one was made (focal
+    length, principal point, radial distortion); without it the pinhole of
+    the field of view.
+    """
+    intrinsics = CameraIntrinsics(width_px, height_px, hfov_deg)
+    if calibration is not None:
+        intrinsics = replace(
+            intrinsics,
+            focal_px=calibration.focal_px,
+            principal_px=calibration.principal_px,
+            k1=calibration.k1,
+            k2=calibration.k2,
+        )
+    camera = MountedCamera(intrinsics, tilt_deg)
     # The estimator's pixel noise stands for detection *and* attitude/time-sync error:
     # never below 1 px even when the image itself is clean.
     return VisionEstimatorConfig(
-        camera=camera, pad_height_m=pad_height_m, pixel_noise_px=max(1.0, pixel_noise_px)
+        camera=camera,
+        pad_height_m=pad_height_m,
+        pixel_noise_px=max(1.0, pixel_noise_px),
+        capture_latency_s=capture_latency_s,
+        capture_jitter_s=capture_jitter_s,
     )

@@ -33,9 +33,10 @@ acceleration (control input and output), heading and yaw rate.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -44,11 +45,18 @@ from filterpy.kalman import KalmanFilter
 
 from companion.estimation.camera_geometry import Attitude, MountedCamera
 from companion.estimation.ground_homography import ground_homography, ground_jacobian, map_to_ground
+from companion.estimation.height_bias import HeightBiasFilter, HeightBiasTuning, SmoothedHeight
 from companion.estimation.target_kalman import (
     KalmanTuning,
     ManeuveringTargetKalman,
     StepMatrixCache,
     TargetKalman,
+)
+from companion.estimation.target_selection import (
+    SizeGate,
+    ground_area_m2,
+    log_size_error,
+    undistortion_area_scale,
 )
 from companion.messages import CameraFrame, Detection, RoverState, TargetEstimate, VehicleTelemetry
 
@@ -59,7 +67,13 @@ def wrap_angle(angle_rad: float) -> float:
 
 
 class TargetDetector(Protocol):
-    """Finds the pad in a frame (``companion.sensing.red_target_detector`` or any other)."""
+    """Finds the pad in a frame (``companion.sensing.red_target_detector`` or any other).
+
+    A detector that also has ``detect_candidates(frame) -> list[Detection]``
+    (every plausible blob) lets the estimator choose among them
+    (``target_selection``); with ``detect`` only, its detection is the one
+    candidate. A detection with ``area_px`` 0 has no size to check.
+    """
 
     def detect(self, frame: CameraFrame) -> Detection: ...
 
@@ -72,11 +86,29 @@ class VisionEstimatorConfig:
     what attitude and time-sync errors look like in the image (0.5° of
     attitude is ~3 px at fx = 320): 1 px suits the emulator's rendering and
     a well synchronised autopilot; raise it for a loosely timed real camera.
+
+    ``capture_latency_s`` is the camera's nominal capture-to-delivery delay:
+    a live camera source stamps a frame when it arrives (``companion.sensing``),
+    so the exposure happened this long before its stamp. Measured once per
+    camera (a Pi camera module: 50–70 ms), never per frame; ``capture_jitter_s``
+    its frame-to-frame spread (1 σ), which turns the UAV's rotation during
+    that uncertainty into pixel noise (f·|ω|·σ_t: 0.2° at 20°/s and 10 ms).
+    ``height_smoothing_s`` filters the autopilot's height sample noise
+    (``height_bias.SmoothedHeight``; 0 keeps the raw height).
+
+    ``size_gate`` (the pad disc's diameter) picks the pad among red blobs and
+    ``height_bias`` measures the autopilot height's bias from the disc's
+    apparent size (``target_selection``, ``height_bias``); None turns either off.
     """
 
     camera: MountedCamera = field(default_factory=MountedCamera)
     pad_height_m: float = 0.4
     pixel_noise_px: float = 1.0
+    capture_latency_s: float = 0.0
+    capture_jitter_s: float = 0.0
+    height_smoothing_s: float = 0.5
+    size_gate: SizeGate | None = field(default_factory=SizeGate)
+    height_bias: HeightBiasTuning | None = field(default_factory=HeightBiasTuning)
     measurement_floor_m: float = 0.02
     max_age_s: float = 1.5
     history_s: float = 1.0
@@ -136,6 +168,26 @@ class TelemetryHistory:
             armed=b.armed,
             landed=b.landed,
         )
+
+    def displacement(self, t0_s: float, t1_s: float) -> tuple[float, float]:
+        """Horizontal ∫v dt over [t0, t1] by the trapezoid rule on the samples between.
+
+        The UAV's own motion over a frame's lag, from velocities rather than the
+        difference of two positions: a GNSS position carries ~0.1 m of white
+        noise per sample (SPEC §5.6), its velocity 0.05 m/s, which over a 60 ms
+        lag moves the result by 3 mm instead of 14 cm.
+        """
+        if t1_s - t0_s <= 1e-9:
+            return 0.0, 0.0
+        times = [t0_s] + [s.t_s for s in self._samples if t0_s < s.t_s < t1_s] + [t1_s]
+        dx = dy = 0.0
+        previous = self.at(times[0]).velocity_mps
+        for a, b in itertools.pairwise(times):
+            current = self.at(b).velocity_mps
+            dx += 0.5 * (previous[0] + current[0]) * (b - a)
+            dy += 0.5 * (previous[1] + current[1]) * (b - a)
+            previous = current
+        return dx, dy
 
     def mean_acceleration(self, t0_s: float, t1_s: float) -> tuple[float, float]:
         """Horizontal (v(t1) − v(t0)) / (t1 − t0): the UAV acceleration averaged over a step.
@@ -255,6 +307,9 @@ class GroundFix:
     xy_m: tuple[float, float]
     cov_m2: np.ndarray
     telemetry: VehicleTelemetry
+    detection: Detection | None = None
+    area_ratio: float = 1.0
+    """The blob's ground area over the pad disc's (1 when unknown)."""
 
 
 class VisionEstimator:
@@ -272,6 +327,8 @@ class VisionEstimator:
         self.last_fix: GroundFix | None = None
         self._filter_t_s = 0.0
         self._last_t_s: float | None = None
+        self.height_bias = HeightBiasFilter(config.height_bias)
+        self.smoothed_height = SmoothedHeight(config.height_smoothing_s)
 
     def _new_filter(self) -> TargetKalman:
         """The paper's filter when the rover's state is known, else one that learns its motion."""
@@ -290,6 +347,8 @@ class VisionEstimator:
         self.last_fix = None
         self._filter_t_s = 0.0
         self._last_t_s = None
+        self.height_bias = HeightBiasFilter(self.config.height_bias)
+        self.smoothed_height = SmoothedHeight(self.config.height_smoothing_s)
 
     @property
     def covariance(self) -> np.ndarray:
@@ -303,16 +362,70 @@ class VisionEstimator:
         if not self.history.covers(capture_t_s):
             return None  # older than the history: the attitude then is unknown
         pose = self.history.at(capture_t_s)
-        u, v = detection.pixel_xy
-        height = pose.position_m[2] - self.config.pad_height_m
+        intrinsics = self.config.camera.intrinsics
+        u, v = intrinsics.undistort(*detection.pixel_xy)
+        height = self._height_above_pad(pose.position_m[2])
         attitude = Attitude(pose.roll_rad, pose.pitch_rad, pose.yaw_rad)
         g = ground_homography(height, attitude, self.config.camera, (u, v))
         if g is None:
             return None
         jac = ground_jacobian(g, u, v)
         floor2 = self.config.measurement_floor_m**2
-        cov = self.config.pixel_noise_px**2 * (jac @ jac.T) + floor2 * np.eye(2)
-        return GroundFix(capture_t_s, map_to_ground(g, u, v), cov, pose)
+        pixel_var = self.config.pixel_noise_px**2 + self._timing_pixel_var(capture_t_s)
+        cov = pixel_var * (jac @ jac.T) + floor2 * np.eye(2)
+        ratio = 1.0
+        gate = self.config.size_gate
+        if gate is not None and detection.area_px > 0.0:
+            lens = undistortion_area_scale(intrinsics, *detection.pixel_xy)
+            disc_px = gate.disc_area_px(detection.area_px)
+            ratio = ground_area_m2(disc_px, jac, lens) / gate.pad_area_m2
+        return GroundFix(capture_t_s, map_to_ground(g, u, v), cov, pose, detection, ratio)
+
+    def _timing_pixel_var(self, t_s: float) -> float:
+        """Pixel variance from not knowing a frame's capture time better than the jitter."""
+        jitter = self.config.capture_jitter_s
+        if jitter <= 0.0:
+            return 0.0
+        a, b = self.history.at(t_s - 0.02), self.history.at(t_s + 0.02)
+        rate2 = (
+            (b.roll_rad - a.roll_rad) ** 2
+            + (b.pitch_rad - a.pitch_rad) ** 2
+            + wrap_angle(b.yaw_rad - a.yaw_rad) ** 2
+        ) / 0.04**2
+        focal = self.config.camera.intrinsics.fx_px
+        return focal * focal * rate2 * jitter * jitter
+
+    def _height_above_pad(self, reported_z_m: float) -> float:
+        """The autopilot's height above the pad, less the bias the pad's size has shown."""
+        return reported_z_m - self.config.pad_height_m - self.height_bias.bias_m
+
+    def select_fix(self, detections: list[Detection], capture_t_s: float) -> GroundFix | None:
+        """The pad among the blobs of one frame (``target_selection``), as a ground fix."""
+        gate = self.config.size_gate
+        fixes = [f for d in detections if (f := self.ground_fix(d, capture_t_s)) is not None]
+        if gate is not None:
+            fixes = [f for f in fixes if gate.accepts(f.area_ratio)]
+        if not fixes:
+            return None
+        if len(fixes) == 1:
+            return fixes[0]
+        if self.kalman.initialised:
+            return min(fixes, key=lambda f: self.kalman.mahalanobis2(f.xy_m, f.cov_m2))
+        return min(fixes, key=lambda f: log_size_error(f.area_ratio))
+
+    def _detect(self, frame: CameraFrame, capture_t_s: float) -> GroundFix | None:
+        """Detection, choice among blobs and the ground fix of one frame; sets last_detection."""
+        candidates = getattr(self.detector, "detect_candidates", None)
+        if candidates is None:
+            self.last_detection = self.detector.detect(frame)
+            detections = [self.last_detection] if self.last_detection.found else []
+        else:
+            detections = candidates(frame)
+        fix = self.select_fix(detections, capture_t_s)
+        if candidates is not None:
+            chosen = fix.detection if fix is not None else None
+            self.last_detection = chosen or Detection(frame.t_s, False)
+        return fix
 
     def _rel_accel(self, t0_s: float, t1_s: float, rover: RoverState | None) -> tuple[float, float]:
         """u of the filter over [t0, t1]: rover acceleration (if known) − UAV acceleration."""
@@ -328,7 +441,8 @@ class VisionEstimator:
             )
             self._filter_t_s = t_s
 
-    def _fuse(self, fix: GroundFix, rover: RoverState | None) -> None:
+    def _fuse(self, fix: GroundFix, rover: RoverState | None) -> bool:
+        """Fuse one fix into the filter (initialising it if need be); True when it was used."""
         kalman = self.kalman
         if not kalman.initialised:
             uav_v = fix.telemetry.velocity_mps
@@ -337,23 +451,31 @@ class VisionEstimator:
             self._filter_t_s = fix.t_s
             if not self.heading.initialised:
                 self.heading.initialise(fix.telemetry.yaw_rad, fix.t_s)
-            return
+            return True
         if fix.t_s >= self._filter_t_s:
             self._predict_to(fix.t_s, rover)
             accepted = kalman.update(fix.xy_m, fix.cov_m2)
         else:
             # Delivered after the filter moved on: carry the fix to the filter's time.
             lag = self._filter_t_s - fix.t_s
-            now = self.history.at(self._filter_t_s)
-            uav_p0, uav_p1, uav_v1 = fix.telemetry.position_m, now.position_m, now.velocity_mps
+            uav_v1 = self.history.at(self._filter_t_s).velocity_mps
+            moved = self.history.displacement(fix.t_s, self._filter_t_s)
             rel_v = kalman.velocity_xy
             shifted = (
-                fix.xy_m[0] + (rel_v[0] + uav_v1[0]) * lag - (uav_p1[0] - uav_p0[0]),
-                fix.xy_m[1] + (rel_v[1] + uav_v1[1]) * lag - (uav_p1[1] - uav_p0[1]),
+                fix.xy_m[0] + (rel_v[0] + uav_v1[0]) * lag - moved[0],
+                fix.xy_m[1] + (rel_v[1] + uav_v1[1]) * lag - moved[1],
             )
             accepted = kalman.update(shifted, fix.cov_m2, age_s=lag)
         if accepted and rover is None:
             self._track_heading()
+        return accepted
+
+    def _measure_height_bias(self, fix: GroundFix) -> None:
+        """The pad's apparent size against the height the autopilot reported at its capture."""
+        if self.config.height_bias is None or fix.detection is None:
+            return
+        reported = fix.telemetry.position_m[2] - self.config.pad_height_m
+        self.height_bias.update(fix.t_s, reported, fix.area_ratio, fix.detection.area_px)
 
     def _track_heading(self) -> None:
         """Feed the rover's ground velocity (relative + UAV's, at filter time) to the tracker."""
@@ -370,13 +492,17 @@ class VisionEstimator:
         known_rover = rover if self.config.use_rover_state else None
         if self._last_t_s is not None and telemetry.t_s < self._last_t_s:
             self.reset()  # the clock went back (a replay restarted): nothing before is valid
+        if self.config.height_smoothing_s > 0.0:
+            x, y, z = telemetry.position_m
+            z = self.smoothed_height.update(telemetry.t_s, z, telemetry.velocity_mps[2])
+            telemetry = replace(telemetry, position_m=(x, y, z))
         self.history.append(telemetry)
         if frame is not None:
-            self.last_detection = self.detector.detect(frame)
-            fix = self.ground_fix(self.last_detection, frame.t_s)
+            fix = self._detect(frame, frame.t_s - self.config.capture_latency_s)
             if fix is not None:
                 self.last_fix = fix
-                self._fuse(fix, known_rover)
+                if self._fuse(fix, known_rover) and fix.detection is not None:
+                    self._measure_height_bias(fix)
         else:
             self.last_detection = None
         self._last_t_s = telemetry.t_s
@@ -402,7 +528,7 @@ class VisionEstimator:
             rel_position_m=(
                 float(rel_p[0]),
                 float(rel_p[1]),
-                self.config.pad_height_m - uav_p[2],
+                -self._height_above_pad(uav_p[2]),
             ),
             rel_velocity_mps=(float(rel_v[0]), float(rel_v[1]), -uav_v[2]),
             rover_acceleration_mps2=accel,

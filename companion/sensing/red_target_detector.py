@@ -61,6 +61,7 @@ class DetectorConfig:
     border_margin_px: int = 2
     min_ellipse_iou: float = 0.85
     max_runner_up_ratio: float = 0.8
+    max_candidates: int = 6
 
 
 class Verdict(enum.Enum):
@@ -118,28 +119,32 @@ class RedTargetDetector:
     def detect(self, frame: CameraFrame) -> Detection:
         return self.detect_with_verdict(frame)[0]
 
+    def detect_candidates(self, frame: CameraFrame) -> list[Detection]:
+        """Every red blob that passes the shape rules, largest first (at most ``max_candidates``).
+
+        The paper takes the largest contour; with red clutter about (a car, a
+        roof, a sign: SPEC §5.6) the largest is often not the pad, and only
+        the caller knows how large the pad should look from where the UAV is
+        (``companion.estimation.target_selection``). So the choice is left to
+        it: border, size and ellipse rules still apply to each blob.
+        """
+        contours = self._contours(frame.image_bgr)
+        if not contours:
+            return []
+        h, w = frame.image_bgr.shape[:2]
+        areas = [cv2.contourArea(c) for c in contours]
+        order = sorted(range(len(contours)), key=areas.__getitem__, reverse=True)
+        found = []
+        for i in order[: self.config.max_candidates]:
+            blob = self._judge(contours[i], (h, w))
+            if blob.verdict is Verdict.FOUND:
+                found.append(Detection(frame.t_s, True, blob.centroid_xy, blob.area_px))
+        return found
+
     def detect_with_verdict(self, frame: CameraFrame) -> tuple[Detection, Verdict]:
         image = frame.image_bgr
         h, w = image.shape[:2]
-        self._buffers((h, w))
-        region = self._red_region(image)
-        if region is None:
-            return Detection(frame.t_s, False), Verdict.NO_RED
-        x0, y0, x1, y1 = region
-        roi = (slice(y0, y1), slice(x0, x1))
-        ycrcb = cv2.cvtColor(image[roi], cv2.COLOR_BGR2YCrCb, dst=self._ycrcb[roi])
-        cr = cv2.extractChannel(ycrcb, 1, dst=self._cr[roi])
-        cv2.threshold(cr, self._cr_threshold, 255, cv2.THRESH_BINARY, dst=self._cr_mask[roi])
-        hsv = cv2.cvtColor(image[roi], cv2.COLOR_BGR2HSV, dst=self._hsv[roi])
-        low = cv2.inRange(hsv, self._hsv_low, self._hsv_low_top, dst=self._band_low[roi])
-        high = cv2.inRange(hsv, self._hsv_high, self._hsv_high_top, dst=self._band_high[roi])
-        mask = cv2.bitwise_or(low, high, dst=self._mask[roi])
-        cv2.bitwise_and(mask, self._cr_mask[roi], dst=mask)
-        cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel, dst=mask)
-        cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._kernel, dst=mask)
-        contours, _ = cv2.findContours(
-            mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(x0, y0)
-        )
+        contours = self._contours(image)
         if not contours:
             return Detection(frame.t_s, False), Verdict.NO_RED
 
@@ -157,6 +162,29 @@ class RedTargetDetector:
             Detection(frame.t_s, True, best.centroid_xy, best.area_px),
             Verdict.FOUND,
         )
+
+    def _contours(self, image: np.ndarray) -> list[np.ndarray]:
+        """The outer contours of the red mask (HSV AND YCrCb, opened and closed), frame coords."""
+        self._buffers(image.shape[:2])
+        region = self._red_region(image)
+        if region is None:
+            return []
+        x0, y0, x1, y1 = region
+        roi = (slice(y0, y1), slice(x0, x1))
+        ycrcb = cv2.cvtColor(image[roi], cv2.COLOR_BGR2YCrCb, dst=self._ycrcb[roi])
+        cr = cv2.extractChannel(ycrcb, 1, dst=self._cr[roi])
+        cv2.threshold(cr, self._cr_threshold, 255, cv2.THRESH_BINARY, dst=self._cr_mask[roi])
+        hsv = cv2.cvtColor(image[roi], cv2.COLOR_BGR2HSV, dst=self._hsv[roi])
+        low = cv2.inRange(hsv, self._hsv_low, self._hsv_low_top, dst=self._band_low[roi])
+        high = cv2.inRange(hsv, self._hsv_high, self._hsv_high_top, dst=self._band_high[roi])
+        mask = cv2.bitwise_or(low, high, dst=self._mask[roi])
+        cv2.bitwise_and(mask, self._cr_mask[roi], dst=mask)
+        cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel, dst=mask)
+        cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._kernel, dst=mask)
+        contours, _ = cv2.findContours(
+            mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(x0, y0)
+        )
+        return list(contours)
 
     def _red_region(self, image: np.ndarray) -> tuple[int, int, int, int] | None:
         """(x0, y0, x1, y1) holding every pixel that can end up in the mask, or None if none can."""

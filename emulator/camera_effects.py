@@ -1,0 +1,183 @@
+"""What the field profile's camera adds to a frame: sun, exposure, motion blur, lens, clutter.
+
+``FieldCamera`` gathers it for ``CameraRenderer``; each part is a small
+piece of geometry or image work kept cheap enough for 30 Hz in fast mode
+(the field profile may cost at most 1.5× the ideal one, SPEC issue 14):
+
+- **Sun**: one direction per run (elevation from the profile, azimuth drawn
+  per seed). The UAV's shadow (a disc of the airframe's size) falls on the
+  rover's top along it, and a glossy pad shows the sun's specular glare
+  where its reflection meets the camera — exactly the spot ahead of the
+  UAV when it descends *toward* the sun along its glide slope.
+- **Exposure**: auto-exposure steps (a cloud, a bright patch): at random
+  times the gain jumps by a log-normal factor and the AE loop brings it
+  back within about a second.
+- **Motion blur**: during the exposure the pad's image moves by its pixel
+  velocity × the exposure time; the drawn region is smeared along that
+  line (a normalised line kernel).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from emulator.camera_lens import LensDistortion
+from emulator.camera_scenery import TexturedPlane
+
+UAV_SHADOW_RADIUS_M = 0.35
+"""Half the span of a 0.7 m quadrotor with its propellers: the shadow it casts."""
+GLARE_STRENGTH = 0.85
+"""How far toward white the glare's core lifts a pixel (a glossy pad in full sun)."""
+AE_RECOVERY_S = 1.0
+"""The auto-exposure loop's time constant (libcamera's AGC settles in a few frames)."""
+MIN_BLUR_PX = 0.75
+MAX_BLUR_PX = 40.0
+"""Longer smears are held at this length: the pad is then a streak either way, and a far
+off-frame pad (its pixel racing near the near plane) must not ask for a giant kernel."""
+_OUTLINE_VERTICES = 24
+
+
+@dataclass(frozen=True)
+class FieldCamera:
+    """Everything the field profile adds to one UAV's camera (see the module docstring)."""
+
+    lens: LensDistortion | None = None
+    exposure_time_s: float = 0.0
+    exposure_step_std: float = 0.0
+    exposure_step_rate_hz: float = 0.0
+    shadow_depth: float = 0.0
+    glare_lobe_deg: float = 0.0
+    sun_elevation_deg: float = 45.0
+    sun_azimuth_rad: float = 0.0
+    clutter: tuple[TexturedPlane, ...] = ()
+    photo_ground: bool = False
+    seed_sequence: np.random.SeedSequence = field(default_factory=lambda: np.random.SeedSequence(0))
+
+    @property
+    def sun_direction(self) -> np.ndarray:
+        """Unit world vector toward the sun."""
+        e, a = math.radians(self.sun_elevation_deg), self.sun_azimuth_rad
+        return np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+
+
+def clip_to_rectangle(points: np.ndarray, half_x: float, half_y: float) -> np.ndarray:
+    """A convex 2-D polygon (N, 2) cut to |x| ≤ half_x, |y| ≤ half_y (Sutherland–Hodgman)."""
+    poly = [tuple(p) for p in points.tolist()]
+    for axis, limit in ((0, half_x), (0, -half_x), (1, half_y), (1, -half_y)):
+        if not poly:
+            break
+        sign = 1.0 if limit > 0 else -1.0
+        bound = abs(limit)
+        kept = []
+        for i, a in enumerate(poly):
+            b = poly[(i + 1) % len(poly)]
+            a_in, b_in = sign * a[axis] <= bound, sign * b[axis] <= bound
+            if a_in:
+                kept.append(a)
+            if a_in != b_in:
+                s = (sign * bound - a[axis]) / (b[axis] - a[axis])
+                kept.append((a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])))
+        poly = kept
+    return np.array(poly) if poly else np.empty((0, 2))
+
+
+def _ellipse(centre: np.ndarray, axis: np.ndarray, along_m: float, across_m: float) -> np.ndarray:
+    """(N, 2) outline of an ellipse with semi-axis ``along_m`` on the unit ``axis``."""
+    angles = np.linspace(0.0, 2.0 * math.pi, _OUTLINE_VERTICES, endpoint=False)
+    normal = np.array([-axis[1], axis[0]])
+    return (
+        centre
+        + np.outer(along_m * np.cos(angles), axis)
+        + np.outer(across_m * np.sin(angles), normal)
+    )
+
+
+def uav_shadow_xy(camera_m: np.ndarray, plane_z_m: float, sun: np.ndarray) -> np.ndarray | None:
+    """The UAV's shadow on the horizontal plane z = ``plane_z_m`` (world (N, 2)), or None."""
+    height = float(camera_m[2]) - plane_z_m
+    if height <= 0.0 or sun[2] <= 0.0:
+        return None
+    centre = np.asarray(camera_m[:2], dtype=float) - height / sun[2] * sun[:2]
+    return _ellipse(centre, np.array([1.0, 0.0]), UAV_SHADOW_RADIUS_M, UAV_SHADOW_RADIUS_M)
+
+
+def glare_xy(
+    camera_m: np.ndarray, plane_z_m: float, sun: np.ndarray, lobe_deg: float
+) -> np.ndarray | None:
+    """The sun's specular spot on the plane z = ``plane_z_m`` as the camera sees it, or None.
+
+    The mirror point P of a horizontal surface lies toward the sun's
+    azimuth, (height / tan e) from below the camera; a glossy but not
+    mirror-smooth surface spreads it over a lobe of half-angle ``lobe_deg``:
+    an ellipse d·tan δ across and d·tan δ / sin e along, d = |CP|.
+    """
+    height = float(camera_m[2]) - plane_z_m
+    horizontal = math.hypot(sun[0], sun[1])
+    if height <= 0.0 or sun[2] <= 0.0 or lobe_deg <= 0.0 or horizontal < 1e-9:
+        return None
+    azimuth = sun[:2] / horizontal
+    centre = np.asarray(camera_m[:2], dtype=float) + height * horizontal / sun[2] * azimuth
+    d = height / sun[2]
+    across = d * math.tan(math.radians(lobe_deg))
+    return _ellipse(centre, azimuth, across / sun[2], across)
+
+
+class ExposureSteps:
+    """Auto-exposure's jumps: a log-normal step at Poisson times, recovering with AE_RECOVERY_S."""
+
+    def __init__(self, std: float, rate_hz: float, rng: np.random.Generator) -> None:
+        self.std = std
+        self.rate_hz = rate_hz
+        self._rng = rng
+        self._log_gain = 0.0
+        self._t_s: float | None = None
+
+    def gain(self, t_s: float) -> float:
+        if self.std <= 0.0 or self.rate_hz <= 0.0:
+            return 1.0
+        if self._t_s is not None:
+            dt = max(0.0, t_s - self._t_s)
+            self._log_gain *= math.exp(-dt / AE_RECOVERY_S)
+            if self._rng.random() < 1.0 - math.exp(-self.rate_hz * dt):
+                self._log_gain += float(self._rng.normal(0.0, self.std))
+        self._t_s = t_s
+        return math.exp(self._log_gain)
+
+
+def motion_blur_kernel(blur_px: np.ndarray) -> np.ndarray | None:
+    """A normalised line kernel smearing by the vector ``blur_px``, or None below MIN_BLUR_PX."""
+    length = math.hypot(float(blur_px[0]), float(blur_px[1]))
+    if not length >= MIN_BLUR_PX:  # also NaN
+        return None
+    if length > MAX_BLUR_PX:
+        blur_px = blur_px * (MAX_BLUR_PX / length)
+        length = MAX_BLUR_PX
+    half = math.ceil(length / 2.0)
+    size = 2 * half + 1
+    kernel = np.zeros((size, size), np.float32)
+    steps = max(2, math.ceil(length * 4))
+    for s in np.linspace(-0.5, 0.5, steps):
+        x = half + s * float(blur_px[0])
+        y = half + s * float(blur_px[1])
+        # Bilinear splat of each sample: a sub-pixel line, not a staircase.
+        x0, y0 = math.floor(x), math.floor(y)
+        fx, fy = x - x0, y - y0
+        for dx, dy, w in (
+            (0, 0, (1 - fx) * (1 - fy)),
+            (1, 0, fx * (1 - fy)),
+            (0, 1, (1 - fx) * fy),
+            (1, 1, fx * fy),
+        ):
+            if 0 <= x0 + dx < size and 0 <= y0 + dy < size:
+                kernel[y0 + dy, x0 + dx] += w
+    return kernel / kernel.sum()
+
+
+def apply_blur(region: np.ndarray, kernel: np.ndarray | None) -> None:
+    """Smear ``region`` (a view, changed in place) with ``kernel``."""
+    if kernel is not None and region.size:
+        cv2.filter2D(region, -1, kernel, dst=region, borderType=cv2.BORDER_REPLICATE)
