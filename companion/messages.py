@@ -94,6 +94,9 @@ class TargetEstimate:
     rover_yaw_rate_radps: float
     valid: bool = True
     fix_age_s: float = 0.0
+    position_cov_m2: tuple[float, float, float] | None = None
+    """The horizontal position's covariance (xx, xy, yy, m²) where the estimator has one
+    (the Kalman filter's); None for an exact state (truth). Shown, never flown on."""
 
 
 class FlightMode(enum.Enum):

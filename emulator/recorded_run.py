@@ -19,12 +19,31 @@ from __future__ import annotations
 from pathlib import Path
 
 from companion.flight_log import FlightRecorder, RecordingPipeline
+from companion.flight_log.foxglove_view import MapOrigin
+from companion.flight_log.log_line_handler import transition_record
 from companion.messages import LandingFlag, RoverState
+from companion.pipeline import CycleInputs, CycleOutputs
 from emulator.fast_runner import CAMERA_ESTIMATORS, FastRun, RunTrace
+from emulator.mavlink_frames import GeodeticOrigin
 from emulator.result import RunResult
 from emulator.scenario import Scenario
 
 SIM_CLOCK = "sim: the emulator's simulated time in s since the run's start (fast mode)"
+_SITL_HOME = GeodeticOrigin()
+EMULATOR_MAP_ORIGIN = MapOrigin(
+    _SITL_HOME.latitude_deg, _SITL_HOME.longitude_deg, _SITL_HOME.altitude_amsl_m
+)
+"""The emulated PX4's world origin (PX4 SITL's home), where the Map panel puts the run."""
+
+
+class _FastRecordingPipeline(RecordingPipeline):
+    """Records each cycle and, as the service would log it, each mode switch (``/log``)."""
+
+    def step(self, inputs: CycleInputs) -> CycleOutputs:
+        outputs = super().step(inputs)
+        for transition in outputs.transitions:
+            self.recorder.record_log_line(transition_record(transition), transition.t_s)
+        return outputs
 
 
 class RecordedFastRun(FastRun):
@@ -36,7 +55,7 @@ class RecordedFastRun(FastRun):
         super().__init__(scenario, estimator)
         self.recorder = recorder
         for uav in self.uavs:
-            uav.pipeline = RecordingPipeline(uav.pipeline, recorder)  # type: ignore[assignment]
+            uav.pipeline = _FastRecordingPipeline(uav.pipeline, recorder)  # type: ignore[assignment]
 
     def _landing_flag(self, rover: RoverState) -> LandingFlag:
         truth = {u.spec.id: u.telemetry(rover.t_s) for u in self.uavs}
@@ -68,6 +87,7 @@ def recorder_for_run(
         frame_rate_hz=frame_rate_hz,
         frame_format="png" if lossless else "jpeg",
         max_bytes=max_bytes,
+        geodetic_origin=EMULATOR_MAP_ORIGIN,
     )
 
 

@@ -239,7 +239,9 @@ def test_recorder_writes_one_channel_per_topic_on_one_stated_clock(recorded_log)
             assert message.publish_time == message.log_time
             if channel.topic == "/uav1/telemetry":
                 telemetry_times.append((message.log_time, json.loads(message.data)["t_s"]))
-            assert schema is not None and schema.encoding == "jsonschema"
+            typed = not channel.metadata["kind"].startswith("foxglove.")
+            assert schema is not None
+            assert schema.encoding == ("jsonschema" if typed else "protobuf")
     for uav in (1, 2):
         for kind in ("telemetry", "flag", "rover_state", "estimate", "command", "setpoint"):
             assert f"/uav{uav}/{kind}" in topics
@@ -247,7 +249,11 @@ def test_recorder_writes_one_channel_per_topic_on_one_stated_clock(recorded_log)
         assert f"/truth/uav{uav}" in topics and f"/config/uav{uav}" in topics
         assert topics[f"/uav{uav}/setpoint"].metadata == {"kind": "setpoint", "uav_id": str(uav)}
     assert "/truth/rover" in topics
-    assert all(c.message_encoding == "json" for c in topics.values())
+    assert all(
+        c.message_encoding == "json"
+        for c in topics.values()
+        if not c.metadata["kind"].startswith("foxglove.")
+    )
     assert metadata["coopland.flight_log"]["clock"] == "sim: emulator time"
     for times in by_topic.values():  # written in time order, topic by topic
         assert times == sorted(times)

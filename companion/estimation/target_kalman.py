@@ -265,6 +265,13 @@ class TargetKalman:
         return float(p[i, i]), float(p[j, j])
 
     @property
+    def position_covariance_xy(self) -> tuple[float, float, float]:
+        """P's (xx, xy, yy) at the relative position: the estimate's shown uncertainty."""
+        i, j = self._pos
+        p = self._kf.P
+        return float(p[i, i]), float(p[i, j]), float(p[j, j])
+
+    @property
     def rover_acceleration_xy(self) -> np.ndarray:
         """The paper's model has none: the rover is assumed not to accelerate (assumption 4)."""
         return np.zeros(2)

@@ -536,4 +536,5 @@ class VisionEstimator:
             rover_yaw_rate_radps=yaw_rate,
             valid=self.kalman.age_s < self.config.max_age_s,
             fix_age_s=self.kalman.age_s,
+            position_cov_m2=self.kalman.position_covariance_xy,
         )

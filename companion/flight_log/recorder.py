@@ -24,21 +24,29 @@ logs one error and recording stops, the flight goes on.
 from __future__ import annotations
 
 import functools
-import json
 import logging
 import math
-from collections.abc import Callable, Mapping
+import threading
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any, Concatenate, ParamSpec, TypeVar
+from typing import Any, Concatenate, ParamSpec, Protocol, TypeVar
 
 from companion.flight_log import message_codec
 from companion.flight_log.config_record import ConfigRecord
+from companion.flight_log.foxglove_view import (
+    FoxgloveOut,
+    FoxgloveView,
+    MapOrigin,
+    camera_frame,
+    log_line,
+)
 from companion.flight_log.frame_codec import (
     FOXGLOVE_SCHEMA_NAME,
     FRAME_FORMATS,
     compressed_image_schema,
     encode_frame,
 )
+from companion.flight_log.log_line_handler import LogLineHandler
 from companion.flight_log.segment_writer import SegmentWriter
 from companion.flight_log.topics import (
     CONFIG,
@@ -47,20 +55,36 @@ from companion.flight_log.topics import (
     Channel,
     uav_channel,
 )
+from companion.flight_log.wire_schema import WireSchema, json_wire_schema, typed_message_schema
 from companion.messages import CameraFrame, RoverState, VehicleTelemetry
 from companion.pipeline import CycleInputs, CycleOutputs, PipelineConfig
 
 logger = logging.getLogger(__name__)
 
-FORMAT_VERSION = "1"
-_FRAME_SCHEMA = json.dumps(compressed_image_schema()).encode()
+FORMAT_VERSION = "2"  # 2: Foxglove's well-known schemas (protobuf) beside the typed channels
+_FRAME_SCHEMA = json_wire_schema(FOXGLOVE_SCHEMA_NAME, compressed_image_schema())
 P = ParamSpec("P")
 R = TypeVar("R")
 
 
-@functools.cache
-def _schema_bytes(cls: type) -> tuple[str, bytes]:
-    return message_codec.schema_name(cls), json.dumps(message_codec.json_schema(cls)).encode()
+class LogSink(Protocol):
+    """Where the recorder's messages go: the MCAP file (``SegmentWriter``), the live view…
+
+    ``boundary()`` ends a group of messages (a cycle) and returns True when
+    the sink began a new self-describing unit (a new file segment) that needs
+    the configs again.
+    """
+
+    @property
+    def recording(self) -> bool: ...
+
+    def write(
+        self, channel: Channel, schema: WireSchema, payload: bytes, log_time_ns: int, sequence: int
+    ) -> None: ...
+
+    def boundary(self) -> bool: ...
+
+    def close(self) -> None: ...
 
 
 def _never_raises(
@@ -70,13 +94,16 @@ def _never_raises(
 
     @functools.wraps(method)
     def guarded(self: FlightRecorder, *args: P.args, **kwargs: P.kwargs) -> None:
-        if not self.recording:
-            return
-        try:
-            method(self, *args, **kwargs)
-        except Exception:
-            logger.exception("flight log disabled after an internal error; the flight continues")
-            self._broken = True
+        with self._lock:  # the pipeline's thread records cycles, the service's logs lines
+            if not self.recording:
+                return
+            try:
+                method(self, *args, **kwargs)
+            except Exception:
+                self._broken = True
+                logger.exception(
+                    "flight log disabled after an internal error; the flight continues"
+                )
 
     return guarded
 
@@ -84,7 +111,7 @@ def _never_raises(
 class FlightRecorder:
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | None,
         *,
         clock_description: str,
         clock: Callable[[], float] | None = None,
@@ -94,6 +121,8 @@ class FlightRecorder:
         chunk_size: int = 64 * 1024,
         flush_interval_s: float = 0.2,
         fsync_interval_s: float | None = 1.0,
+        live: LogSink | None = None,
+        geodetic_origin: MapOrigin | None = None,
     ) -> None:
         """Start a log at ``path`` (or ``path``'s ``_000``, ``_001`` … segments with ``max_bytes``).
 
@@ -101,6 +130,10 @@ class FlightRecorder:
         0: none); ``frame_format``: "jpeg" to look at, "png" (lossless) to
         replay vision from. ``chunk_size``, ``flush_interval_s`` and
         ``fsync_interval_s`` bound what a crash loses (``segment_writer``).
+        ``live``: a second sink that gets every message too (the Foxglove
+        WebSocket view, ``live_view``); ``path`` None records to it alone.
+        ``geodetic_origin``: where the world frame's origin is on the earth, for
+        the Map panel (no ``LocationFix`` without it).
         """
         if frame_format not in FRAME_FORMATS:
             raise ValueError(f"frame_format must be one of {FRAME_FORMATS}, got {frame_format!r}")
@@ -120,6 +153,9 @@ class FlightRecorder:
         self._truth_seq = 0
         self._log_time_ns = 0
         self._broken = False
+        self._lock = threading.RLock()
+        self._view = FoxgloveView(geodetic_origin)
+        self._log_lines: tuple[logging.Logger, LogLineHandler] | None = None
         metadata = {
             "clock": clock_description,
             "log_time_source": "recorder clock()" if clock else "telemetry.t_s of each cycle",
@@ -132,24 +168,29 @@ class FlightRecorder:
             "flush_interval_s": repr(flush_interval_s),
             "fsync_interval_s": repr(fsync_interval_s),
         }
-        self._writer = SegmentWriter(
-            path,
-            metadata=metadata,
-            chunk_size=chunk_size,
-            max_bytes=max_bytes,
-            flush_interval_s=flush_interval_s,
-            fsync_interval_s=fsync_interval_s,
+        self._writer = (
+            None
+            if path is None
+            else SegmentWriter(
+                path,
+                metadata=metadata,
+                chunk_size=chunk_size,
+                max_bytes=max_bytes,
+                flush_interval_s=flush_interval_s,
+                fsync_interval_s=fsync_interval_s,
+            )
         )
+        self._sinks: list[LogSink] = [s for s in (self._writer, live) if s is not None]
 
     @property
     def recording(self) -> bool:
         """False once the log was closed, or given up after a disk or internal error."""
-        return self._writer.recording and not self._broken
+        return any(s.recording for s in self._sinks) and not self._broken
 
     @property
     def paths(self) -> list[Path]:
         """The files written so far, in order (one, unless the log rotated)."""
-        return list(self._writer.paths)
+        return [] if self._writer is None else list(self._writer.paths)
 
     def __enter__(self) -> FlightRecorder:
         return self
@@ -164,20 +205,33 @@ class FlightRecorder:
         self._log_time_ns = max(self._log_time_ns, ns)
         return self._log_time_ns
 
-    def _write(self, channel: Channel, message: Any, log_time_ns: int, sequence: int) -> None:
-        name, schema = _schema_bytes(type(message))
-        payload = message_codec.encode(message)
-        self._writer.write(channel, name, schema, payload, log_time_ns, sequence)
+    def _emit(
+        self, channel: Channel, schema: WireSchema, payload: bytes, t_ns: int, seq: int
+    ) -> None:
+        for sink in self._sinks:
+            sink.write(channel, schema, payload, t_ns, seq)
 
-    def _write_config(self, record: ConfigRecord) -> None:
+    def _write(self, channel: Channel, message: Any, log_time_ns: int, sequence: int) -> None:
+        payload = message_codec.encode(message)
+        self._emit(channel, typed_message_schema(type(message)), payload, log_time_ns, sequence)
+
+    def _write_foxglove(self, items: Iterable[FoxgloveOut], t_ns: int, seq: int) -> None:
+        for channel, schema, payload in items:
+            self._emit(channel, schema, payload, t_ns, seq)
+
+    def _write_config(self, record: ConfigRecord, sinks: Iterable[LogSink]) -> None:
         channel = uav_channel(record.uav_id, CONFIG)
-        self._write(channel, record, self._log_time_ns, 0)
+        payload = message_codec.encode(record)
+        for sink in sinks:
+            sink.write(channel, typed_message_schema(ConfigRecord), payload, self._log_time_ns, 0)
 
     def _boundary(self) -> None:
-        if self._writer.boundary():  # a new segment: make it self-describing too
-            for record in self._configs.values():
-                self._write_config(record)
-            self._writer.boundary()
+        for sink in self._sinks:
+            if sink.boundary():  # a new segment: make it self-describing too
+                for record in self._configs.values():
+                    self._write_config(record, [sink])
+                self._view.reset_static()
+                sink.boundary()
 
     @_never_raises
     def record_config(self, uav_id: int, config: PipelineConfig, *, estimator: str) -> None:
@@ -186,8 +240,9 @@ class FlightRecorder:
         self._configs[uav_id] = record
         if self._clock is not None:
             self._stamp(0.0)
-        self._write_config(record)
-        self._writer.boundary()
+        self._write_config(record, self._sinks)
+        for sink in self._sinks:
+            sink.boundary()
 
     def _frame_due(self, uav_id: int, frame: CameraFrame) -> bool:
         if self._frame_period_s is None:
@@ -207,11 +262,12 @@ class FlightRecorder:
             write(uav_channel(uav_id, "flag"), inputs.flag, t_ns, seq)
         if inputs.rover is not None:
             write(uav_channel(uav_id, "rover_state"), inputs.rover, t_ns, seq)
-        if inputs.frame is not None and self._frame_due(uav_id, inputs.frame):
+        frame_logged = inputs.frame is not None and self._frame_due(uav_id, inputs.frame)
+        if frame_logged:
+            assert inputs.frame is not None
             self._last_frame_t_s[uav_id] = inputs.frame.t_s
-            payload = encode_frame(inputs.frame, f"uav{uav_id}/camera", self._frame_format)
-            channel = uav_channel(uav_id, "frame")
-            self._writer.write(channel, FOXGLOVE_SCHEMA_NAME, _FRAME_SCHEMA, payload, t_ns, seq)
+            payload = encode_frame(inputs.frame, camera_frame(uav_id), self._frame_format)
+            self._emit(uav_channel(uav_id, "frame"), _FRAME_SCHEMA, payload, t_ns, seq)
         if outputs.detection is not None:
             write(uav_channel(uav_id, "detection"), outputs.detection, t_ns, seq)
         if outputs.estimate is not None:
@@ -222,6 +278,8 @@ class FlightRecorder:
             write(uav_channel(uav_id, "setpoint"), outputs.setpoint, t_ns, seq)
         for transition in outputs.transitions:
             write(uav_channel(uav_id, "mode_transition"), transition, t_ns, seq)
+        view = self._view.cycle(t_ns, self._configs.get(uav_id), inputs, outputs, frame_logged)
+        self._write_foxglove(view, t_ns, seq)
         self._boundary()
 
     @_never_raises
@@ -240,11 +298,37 @@ class FlightRecorder:
             self._write(ROVER_TRUTH_CHANNEL, rover, t_ns, seq)
         for uav_id, state in (uavs or {}).items():
             self._write(uav_channel(uav_id, TRUTH_UAV), state, t_ns, seq)
+        self._write_foxglove(self._view.truth(t_ns, rover, uavs or {}), t_ns, seq)
         self._boundary()
+
+    @_never_raises
+    def record_log_line(self, record: logging.LogRecord, t_s: float) -> None:
+        """One of the service's log lines, as ``foxglove.Log`` on ``/log`` (at ``t_s``, log clock).
+
+        It joins the chunk being filled and reaches the disk with the next cycle.
+        """
+        t_ns = self._stamp(t_s)
+        self._write_foxglove([log_line(t_ns, record)], t_ns, 0)
+
+    def capture_log_lines(self, clock: Callable[[], float], logger_name: str = "") -> None:
+        """Record every INFO-or-worse line of ``logger_name`` (default: all) until ``close()``.
+
+        ``clock`` gives the log clock's time (the service's clock).
+        """
+        handler = LogLineHandler(self, clock)
+        target = logging.getLogger(logger_name)
+        target.addHandler(handler)
+        self._log_lines = (target, handler)
 
     def close(self) -> None:
         """Finish the file (summary, indexes, fsync); the flight never sees an error from here."""
-        try:
-            self._writer.close()
-        except Exception:
-            logger.exception("flight log: closing failed; the data already flushed is kept")
+        if self._log_lines is not None:
+            target, handler = self._log_lines
+            target.removeHandler(handler)
+            self._log_lines = None
+        with self._lock:
+            for sink in self._sinks:
+                try:
+                    sink.close()
+                except Exception:
+                    logger.exception("flight log: closing failed; the data already flushed is kept")

@@ -41,6 +41,7 @@ from typing import BinaryIO
 from mcap.writer import CompressionType, Writer
 
 from companion.flight_log.topics import Channel
+from companion.flight_log.wire_schema import WireSchema
 
 logger = logging.getLogger(__name__)
 
@@ -97,13 +98,13 @@ class SegmentWriter:
             step()
         except (OSError, ValueError) as error:
             where = self.paths[-1] if self.paths else self.base_path
+            self.failed = True  # first: the error below may itself be routed into a log
             logger.error(
                 "flight log disabled: could not %s %s (%s); the flight continues without a log",
                 action,
                 where,
                 error,
             )
-            self.failed = True
             self._abandon()
             return False
         return True
@@ -130,16 +131,16 @@ class SegmentWriter:
         self._channel_ids.clear()
         self._flush(fsync=True)  # the header and the clock are on disk before the first message
 
-    def _channel_id(self, channel: Channel, schema_name: str, schema: bytes) -> int:
+    def _channel_id(self, channel: Channel, schema: WireSchema) -> int:
         assert self._mcap is not None
         channel_id = self._channel_ids.get(channel.topic)
         if channel_id is None:
-            schema_id = self._schema_ids.get(schema_name)
+            schema_id = self._schema_ids.get(schema.name)
             if schema_id is None:
-                schema_id = self._mcap.register_schema(schema_name, "jsonschema", schema)
-                self._schema_ids[schema_name] = schema_id
+                schema_id = self._mcap.register_schema(schema.name, schema.encoding, schema.data)
+                self._schema_ids[schema.name] = schema_id
             channel_id = self._mcap.register_channel(
-                channel.topic, "json", schema_id, channel.metadata
+                channel.topic, schema.message_encoding, schema_id, channel.metadata
             )
             self._channel_ids[channel.topic] = channel_id
         return channel_id
@@ -147,8 +148,7 @@ class SegmentWriter:
     def write(
         self,
         channel: Channel,
-        schema_name: str,
-        schema: bytes,
+        schema: WireSchema,
         payload: bytes,
         log_time_ns: int,
         sequence: int,
@@ -159,7 +159,7 @@ class SegmentWriter:
 
         def add() -> None:
             assert self._mcap is not None
-            channel_id = self._channel_id(channel, schema_name, schema)
+            channel_id = self._channel_id(channel, schema)
             self._mcap.add_message(channel_id, log_time_ns, payload, log_time_ns, sequence)
             self._pending_bytes += len(payload)
 

@@ -173,6 +173,7 @@ class FlightService:
         self.recorder = flight_recorder(config)
         if self.recorder is not None:  # records every cycle, on the pipeline's thread
             self.pipeline = RecordingPipeline(self.pipeline, self.recorder)  # type: ignore[assignment]
+            self.recorder.capture_log_lines(clock)  # and the service's log lines, on /log
         self.watchdog = ApplicationWatchdog(config.watchdog)
         self.period_s = 1.0 / config.mission.control_rate_hz
         self.stage = Stage.STARTING
