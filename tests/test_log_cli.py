@@ -69,7 +69,12 @@ def test_the_run_log_opens_with_the_mcap_reader_with_valid_json_schemas(vision_l
         first_payload: dict[str, bytes] = {}
         for _, channel, message in reader.iter_messages():
             first_payload.setdefault(channel.topic, message.data)
-    topics = {c.topic: c for c in summary.channels.values()}
+    # The typed channels (Foxglove's well-known ones beside them: test_foxglove_schemas.py).
+    topics = {
+        c.topic: c
+        for c in summary.channels.values()
+        if not c.metadata["kind"].startswith("foxglove.")
+    }
     assert set(topics) == STAGE_TOPICS
     counts = summary.statistics.channel_message_counts
     for topic, channel in topics.items():
