@@ -21,6 +21,13 @@ def _parser() -> argparse.ArgumentParser:
         help="feed a flight log's inputs through the pipeline; exit 0 identical, 1 not, 2 bad log",
     )
     add_replay_arguments(replay)
+    from companion.flight_log.ulog_to_mcap import add_ulog_arguments
+
+    ulog = sub.add_parser(
+        "ulog",
+        help="convert a PX4 ULog (.ulg) to MCAP beside a flight log (ground tool: coopland[ulog])",
+    )
+    add_ulog_arguments(ulog)
     return parser
 
 
@@ -38,6 +45,10 @@ def main(argv: list[str] | None = None) -> None:
         from companion.flight_log.replay import run_replay
 
         raise SystemExit(run_replay(args))
+    elif args.command == "ulog":
+        from companion.flight_log.ulog_to_mcap import run_ulog
+
+        raise SystemExit(run_ulog(args))
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus, Ve
 
 __all__ = [
     "AttitudeSetpoint",
+    "AutopilotTime",
     "CameraFrame",
     "ControlCommand",
     "Detection",
@@ -153,3 +154,21 @@ class AttitudeSetpoint:
     yaw_rad: float
     yaw_rate_radps: float
     thrust: float
+
+
+@dataclass(frozen=True, slots=True)
+class AutopilotTime:
+    """One reading of the autopilot's clocks against ours: what lines a log up with PX4's .ulg.
+
+    ``t_s`` is our clock when the reading arrived; ``boot_time_us`` PX4's time
+    since boot (its ``hrt_absolute_time``, the ``timestamp`` of every ULog
+    message); ``unix_time_us`` PX4's UTC time (0 while it has none, e.g. no
+    GNSS fix); ``source`` the MAVLink message it came from ("SYSTEM_TIME" or
+    "TIMESYNC"). Each reading is late by the link's latency (about a
+    millisecond on a serial link), so a reader takes the median of many.
+    """
+
+    t_s: float
+    boot_time_us: int
+    unix_time_us: int = 0
+    source: str = "SYSTEM_TIME"

@@ -49,6 +49,7 @@ from companion.flight_log.frame_codec import (
 from companion.flight_log.log_line_handler import LogLineHandler
 from companion.flight_log.segment_writer import SegmentWriter
 from companion.flight_log.topics import (
+    AUTOPILOT_TIME,
     CONFIG,
     ROVER_TRUTH_CHANNEL,
     TRUTH_UAV,
@@ -56,7 +57,7 @@ from companion.flight_log.topics import (
     uav_channel,
 )
 from companion.flight_log.wire_schema import WireSchema, json_wire_schema, typed_message_schema
-from companion.messages import CameraFrame, RoverState, VehicleTelemetry
+from companion.messages import AutopilotTime, CameraFrame, RoverState, VehicleTelemetry
 from companion.pipeline import CycleInputs, CycleOutputs, PipelineConfig
 
 logger = logging.getLogger(__name__)
@@ -151,6 +152,7 @@ class FlightRecorder:
         self._cycles: dict[int, int] = {}
         self._last_frame_t_s: dict[int, float] = {}
         self._truth_seq = 0
+        self._time_seq = 0
         self._log_time_ns = 0
         self._broken = False
         self._lock = threading.RLock()
@@ -300,6 +302,14 @@ class FlightRecorder:
             self._write(uav_channel(uav_id, TRUTH_UAV), state, t_ns, seq)
         self._write_foxglove(self._view.truth(t_ns, rover, uavs or {}), t_ns, seq)
         self._boundary()
+
+    @_never_raises
+    def record_autopilot_time(self, uav_id: int, reading: AutopilotTime) -> None:
+        """A reading of PX4's clocks (``/uavN/autopilot_time``): lines the log up with the .ulg."""
+        t_ns = self._stamp(reading.t_s)
+        seq = self._time_seq
+        self._time_seq += 1
+        self._write(uav_channel(uav_id, AUTOPILOT_TIME), reading, t_ns, seq)
 
     @_never_raises
     def record_log_line(self, record: logging.LogRecord, t_s: float) -> None:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from companion.flight_log.config_record import ConfigRecord
 from companion.messages import (
     AttitudeSetpoint,
+    AutopilotTime,
     CameraFrame,
     ControlCommand,
     Detection,
@@ -39,10 +40,12 @@ CYCLE_KINDS: dict[str, type] = {
 TRUTH_UAV = "truth_uav"
 TRUTH_ROVER = "truth_rover"
 CONFIG = "config"
+AUTOPILOT_TIME = "autopilot_time"
 OTHER_KINDS: dict[str, type] = {
     TRUTH_UAV: VehicleTelemetry,
     TRUTH_ROVER: RoverState,
     CONFIG: ConfigRecord,
+    AUTOPILOT_TIME: AutopilotTime,
 }
 KIND_TYPES: dict[str, type] = {**CYCLE_KINDS, **OTHER_KINDS}
 
@@ -79,6 +82,8 @@ def uav_channel(uav_id: int, kind: str) -> Channel:
         return Channel(f"/truth/uav{uav_id}", kind, uav_id)
     if kind == CONFIG:
         return Channel(f"/config/uav{uav_id}", kind, uav_id)
+    if kind == AUTOPILOT_TIME:
+        return Channel(f"/uav{uav_id}/autopilot_time", kind, uav_id)
     if kind not in CYCLE_KINDS:
         raise KeyError(f"unknown message kind {kind!r}")
     return Channel(f"/uav{uav_id}/{kind}", kind, uav_id)
