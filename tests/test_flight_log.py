@@ -32,6 +32,7 @@ from companion.flight_log.replay import replay
 from companion.landing.automaton import AutomatonConfig
 from companion.messages import (
     AttitudeSetpoint,
+    AutopilotTime,
     CameraFrame,
     ControlCommand,
     Detection,
@@ -102,6 +103,8 @@ SAMPLES = [
         ),
     ),
     ConfigRecord(uav_id=1, estimator="vision", pipeline=PipelineConfig(uav_id=1)),
+    AutopilotTime(t_s=0.1 + 0.2, boot_time_us=2**53 + 1, unix_time_us=1_710_773_350_346_000),
+    TargetEstimate(0.5, "vision", V1, V2, V1, 0.25, -0.0, position_cov_m2=(1e-3, -0.0, 2 / 3)),
 ]
 CODEC_SAMPLES = [s for s in SAMPLES if not isinstance(s, CameraFrame)]
 
