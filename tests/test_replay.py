@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 from test_flight_log import SINGLE_UAV, TWO_UAV, record_run
 
 from companion.estimation.truth import TruthEstimator
@@ -212,6 +213,9 @@ def test_a_recorder_killed_mid_run_leaves_a_log_that_replays_up_to_the_kill(tmp_
     lost_s = last_t - logged[-1]
     print(f"SIGKILL at t={last_t:.3f} s: log ends at t={logged[-1]:.3f} s, lost {lost_s:.3f} s")
     assert 0.0 <= lost_s <= FLUSH_INTERVAL_S + 0.15, lost_s
+    with open(path, "rb") as f:  # the standard seeking reader opens it too (atomic_tail)
+        standard = [m for _, c, m in make_reader(f).iter_messages() if c.topic == "/uav1/telemetry"]
+    assert len(standard) == len(logged)
     report = replay(path)
     assert report.identical
     assert report.setpoints_compared == len(logged) >= 50 * (KILL_AT_S - 0.5)

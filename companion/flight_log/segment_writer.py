@@ -36,10 +36,10 @@ import os
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import BinaryIO
 
 from mcap.writer import CompressionType, Writer
 
+from companion.flight_log.atomic_tail import AtomicTailFile
 from companion.flight_log.topics import Channel
 from companion.flight_log.wire_schema import WireSchema
 
@@ -78,7 +78,7 @@ class SegmentWriter:
         self._flush_interval_s = flush_interval_s
         self._fsync_interval_s = fsync_interval_s
         self._wall_clock = wall_clock
-        self._file: BinaryIO | None = None
+        self._file: AtomicTailFile | None = None
         self._mcap: Writer | None = None
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
@@ -121,8 +121,12 @@ class SegmentWriter:
         path = segment_path(self.base_path, len(self.paths), self._max_bytes is not None)
         self.paths.append(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(path, "wb")  # noqa: SIM115 — lives as long as the segment
-        self._mcap = Writer(self._file, chunk_size=_NEVER, compression=CompressionType.ZSTD)
+        self._file = AtomicTailFile(path)  # complete after every write: see atomic_tail
+        self._mcap = Writer(
+            self._file,  # type: ignore[arg-type]  # a file object as the writer uses one
+            chunk_size=_NEVER,
+            compression=CompressionType.ZSTD,
+        )
         self._mcap.start(profile="", library=LIBRARY)
         self._mcap.add_metadata(
             METADATA_NAME, {**self._metadata, "segment": str(len(self.paths) - 1)}
@@ -167,7 +171,8 @@ class SegmentWriter:
 
     def _flush(self, fsync: bool) -> None:
         assert self._mcap is not None and self._file is not None
-        self._mcap.flush()  # ends the chunk and hands it to the OS
+        self._mcap.flush()  # ends the chunk …
+        self._file.commit()  # … and hands it to the OS, the file complete at every step
         self._pending_bytes = 0
         now = self._wall_clock()
         self._last_flush_s = now
@@ -181,7 +186,7 @@ class SegmentWriter:
     def _finish_segment(self) -> None:
         assert self._mcap is not None and self._file is not None
         self._mcap.finish()
-        self._file.flush()
+        self._file.finish()
         os.fsync(self._file.fileno())
         self._file.close()
         self._file = None
