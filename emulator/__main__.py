@@ -42,6 +42,15 @@ def _size_mb(text: str) -> float:
     return size
 
 
+def _live_address(text: str) -> tuple[str, int]:
+    from companion.flight_log.live_view import parse_address
+
+    try:
+        return parse_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="emulator", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -65,6 +74,20 @@ def _parser() -> argparse.ArgumentParser:
         type=_size_mb,
         metavar="MB",
         help="rotate the log to OUT_000.mcap, OUT_001.mcap … at this size (replayed as one log)",
+    )
+    run.add_argument(
+        "--live",
+        type=_live_address,
+        metavar="[HOST:]PORT",
+        help="serve the run live to Foxglove over its WebSocket protocol (host 127.0.0.1 unless "
+        "given); fast mode then flies at --live-pace times real time",
+    )
+    run.add_argument(
+        "--live-pace",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="with --live in fast mode: X times real time (default 1; 0: as fast as it runs)",
     )
     run.add_argument("--estimator", choices=ESTIMATORS, help="override the scenario's estimator")
     run.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -93,8 +116,18 @@ def _run(args: argparse.Namespace) -> int:
     from emulator.fast_runner import EstimatorUnavailableError, run_fast
 
     log_files: list[Path] = []
+    live = None
     try:
-        if args.log_out:
+        if args.live is not None:
+            from companion.flight_log.live_view import LiveView, LiveViewError
+
+            try:
+                live = LiveView(*args.live, name=f"coopland {scenario.name}")
+            except LiveViewError as exc:
+                print(f"emulator: {exc}", file=sys.stderr)
+                return EXIT_BAD_INPUT
+            print(f"live view: {live.url}", flush=True)
+        if args.log_out or live is not None:
             from emulator.recorded_run import run_fast_recorded
 
             result, trace, log_files = run_fast_recorded(
@@ -103,12 +136,17 @@ def _run(args: argparse.Namespace) -> int:
                 args.estimator,
                 frame_rate_hz=args.log_frame_rate,
                 max_bytes=None if args.log_max_mb is None else max(1, round(args.log_max_mb * 1e6)),
+                live=live,
+                pace=args.live_pace if live is not None and args.live_pace > 0 else None,
             )
         else:
             result, trace = run_fast(scenario, args.estimator)
     except EstimatorUnavailableError as exc:
         print(f"emulator: {args.scenario}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    finally:
+        if live is not None:
+            live.close()
     if args.json_out:
         out = Path(args.json_out)
         out.parent.mkdir(parents=True, exist_ok=True)

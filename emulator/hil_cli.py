@@ -37,7 +37,11 @@ def run_hil_command(scenario: Scenario, args: argparse.Namespace) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     try:
-        result, out = run_hil(scenario, args.estimator, log=log)
+        live = getattr(args, "live", None)
+        if live is not None and not args.quiet:
+            ids = ", ".join(f"uav{u.id} ws://{live[0]}:{live[1] + u.id}" for u in scenario.uavs)
+            print(f"live view: ws://{live[0]}:{live[1]} (truth); {ids}", flush=True)
+        result, out = run_hil(scenario, args.estimator, log=log, live=live)
     except HilError as exc:
         print(f"emulator: {args.scenario}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

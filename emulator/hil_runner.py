@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from companion.flight_log import FlightRecorder
+from companion.flight_log.live_view import LiveView
 from companion.messages import RoverState, VehicleTelemetry
 from emulator.camera_renderer import CameraRenderer
 from emulator.camera_stream import CameraStreamServer
@@ -47,6 +48,7 @@ from emulator.fast_runner import pipeline_config, start_state
 from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_vehicle import EmulatedPx4, SurfaceSample
 from emulator.quadrotor import PointMassQuadrotor
+from emulator.recorded_run import EMULATOR_MAP_ORIGIN
 from emulator.result import RunResult, UavResult
 from emulator.rover_motion import RoverMotion
 from emulator.scenario import Scenario, UavSpec
@@ -124,6 +126,7 @@ def companion_tables(
     key_hex: str,
     camera_port: int | None,
     log: HilLog | None = None,
+    live: tuple[str, int] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """The service config an integrator would write for this UAV (see companion/examples/)."""
     pc = pipeline_config(spec, scenario)
@@ -169,6 +172,8 @@ def companion_tables(
         tables["camera"] = {"kind": "emulator-stream", "host": HOST, "port": camera_port}
     if log is not None:
         tables["log"] = log.table()
+    if live is not None:  # each companion serves its own view, on the runner's port + its id
+        tables["live"] = {"enabled": True, "host": live[0], "port": live[1] + spec.id}
     return tables
 
 
@@ -232,9 +237,11 @@ class HilRun:
         estimator: str | None = None,
         workdir: Path | None = None,
         log: HilLog | None = None,
+        live: tuple[str, int] | None = None,
     ) -> None:
         self.scenario = scenario
         self.log = log
+        self.live = live  # (host, port): the truth here, companion i on port + i
         self._truth: FlightRecorder | None = None
         self.truth_path: Path | None = None
         self.estimator = estimator or scenario.estimator
@@ -525,6 +532,7 @@ class HilRun:
                     self.key_hex,
                     camera_port,
                     self.log,
+                    self.live,
                 )
                 config.write_text(toml_text(tables))
                 uav.stats_path = self.workdir / f"companion-{spec.id}-stats.json"
@@ -538,11 +546,14 @@ class HilRun:
                     "--stats-json",
                     str(uav.stats_path),
                 )
-            if self.log is not None:
+            if self.log is not None or self.live is not None:
                 stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-                self.truth_path = self.log.folder / f"truth_{stamp}.mcap"
+                if self.log is not None:
+                    self.truth_path = self.log.folder / f"truth_{stamp}.mcap"
                 self._truth = FlightRecorder(
                     self.truth_path,
+                    live=None if self.live is None else LiveView(*self.live, name="coopland hil"),
+                    geodetic_origin=EMULATOR_MAP_ORIGIN,
                     clock_description=(
                         "hil: seconds since the rover started (CLOCK_MONOTONIC minus the start); "
                         "each companion's own log counts from its service start"
@@ -628,12 +639,13 @@ async def run_hil_async(
     estimator: str | None = None,
     workdir: Path | None = None,
     log: HilLog | None = None,
+    live: tuple[str, int] | None = None,
 ) -> tuple[RunResult, dict[str, Any]]:
     """Run with SIGINT/SIGTERM stopping the run cleanly; the work directory is kept on failure."""
     if log is not None:
         log.folder.mkdir(parents=True, exist_ok=True)
         before = set(log.folder.glob("uav*.mcap"))
-    hil = HilRun(scenario, estimator, workdir, log)
+    hil = HilRun(scenario, estimator, workdir, log, live)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -658,5 +670,6 @@ def run_hil(
     estimator: str | None = None,
     workdir: Path | None = None,
     log: HilLog | None = None,
+    live: tuple[str, int] | None = None,
 ) -> tuple[RunResult, dict[str, Any]]:
-    return asyncio.run(run_hil_async(scenario, estimator, workdir, log))
+    return asyncio.run(run_hil_async(scenario, estimator, workdir, log, live))

@@ -16,11 +16,13 @@ run's start, as ns in MCAP ``log_time``); the metadata says so.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from companion.flight_log import FlightRecorder, RecordingPipeline
 from companion.flight_log.foxglove_view import MapOrigin
 from companion.flight_log.log_line_handler import transition_record
+from companion.flight_log.recorder import LogSink
 from companion.messages import LandingFlag, RoverState
 from companion.pipeline import CycleInputs, CycleOutputs
 from emulator.fast_runner import CAMERA_ESTIMATORS, FastRun, RunTrace
@@ -47,31 +49,55 @@ class _FastRecordingPipeline(RecordingPipeline):
 
 
 class RecordedFastRun(FastRun):
-    """A ``FastRun`` whose pipelines and ground truth go to ``recorder`` every control cycle."""
+    """A ``FastRun`` whose pipelines and ground truth go to ``recorder`` every control cycle.
+
+    ``pace``: with a live view, fly at this many times real time (1: as it
+    would happen) so a person can watch; None flies as fast as the machine
+    allows. Pacing only waits between cycles: the results are the same.
+    """
 
     def __init__(
-        self, scenario: Scenario, recorder: FlightRecorder, estimator: str | None = None
+        self,
+        scenario: Scenario,
+        recorder: FlightRecorder,
+        estimator: str | None = None,
+        *,
+        pace: float | None = None,
     ) -> None:
         super().__init__(scenario, estimator)
         self.recorder = recorder
+        self.pace = pace
+        self._wall_start_s: float | None = None
         for uav in self.uavs:
             uav.pipeline = _FastRecordingPipeline(uav.pipeline, recorder)  # type: ignore[assignment]
 
+    def _wait_for_wall_clock(self, t_s: float) -> None:
+        if self.pace is None:
+            return
+        now = time.monotonic()
+        if self._wall_start_s is None:
+            self._wall_start_s = now - t_s / self.pace
+        delay = self._wall_start_s + t_s / self.pace - now
+        if delay > 0:
+            time.sleep(delay)
+
     def _landing_flag(self, rover: RoverState) -> LandingFlag:
+        self._wait_for_wall_clock(rover.t_s)
         truth = {u.spec.id: u.telemetry(rover.t_s) for u in self.uavs}
         self.recorder.record_truth(rover.t_s, rover=rover, uavs=truth)
         return super()._landing_flag(rover)
 
 
 def recorder_for_run(
-    path: str | Path,
+    path: str | Path | None,
     estimator: str,
     *,
     frame_rate_hz: float | None = 5.0,
     max_bytes: int | None = None,
     clock_description: str = SIM_CLOCK,
+    live: LogSink | None = None,
 ) -> FlightRecorder:
-    """The recorder ``emulator run --log`` uses.
+    """The recorder ``emulator run --log`` (and ``--live``) uses; ``path`` None: live only.
 
     ``frame_rate_hz`` (default 5) keeps that many JPEG frames per second to
     look at; replay then feeds the recorded detections in place of the
@@ -88,27 +114,34 @@ def recorder_for_run(
         frame_format="png" if lossless else "jpeg",
         max_bytes=max_bytes,
         geodetic_origin=EMULATOR_MAP_ORIGIN,
+        live=live,
     )
 
 
 def run_fast_recorded(
     scenario: Scenario,
-    log_path: str | Path,
+    log_path: str | Path | None,
     estimator: str | None = None,
     *,
     frame_rate_hz: float | None = 5.0,
     max_bytes: int | None = None,
+    live: LogSink | None = None,
+    pace: float | None = None,
 ) -> tuple[RunResult, RunTrace, list[Path]]:
     """Fly ``scenario`` in fast mode recording to ``log_path``; returns (result, trace, files).
 
-    The log is closed (summary and indexes written) before this returns,
-    also when the run raises. ``files`` is empty when recording failed (a
-    full disk, an unwritable folder): the flight was flown regardless.
+    ``live``: a second sink (the Foxglove live view), ``pace``: see
+    ``RecordedFastRun``. The log is closed (summary and indexes written)
+    before this returns, also when the run raises. ``files`` is empty when
+    recording failed (a full disk, an unwritable folder) or was not asked
+    for: the flight was flown regardless.
     """
     chosen = estimator or scenario.estimator
-    recorder = recorder_for_run(log_path, chosen, frame_rate_hz=frame_rate_hz, max_bytes=max_bytes)
+    recorder = recorder_for_run(
+        log_path, chosen, frame_rate_hz=frame_rate_hz, max_bytes=max_bytes, live=live
+    )
     try:
-        result, trace = RecordedFastRun(scenario, recorder, estimator).run()
+        result, trace = RecordedFastRun(scenario, recorder, estimator, pace=pace).run()
     finally:
         recorder.close()
     files = [p for p in recorder.paths if p.exists()]

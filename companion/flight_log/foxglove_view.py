@@ -442,21 +442,20 @@ class FoxgloveView:
     def truth(
         self, t_ns: int, rover: RoverState | None, uavs: Mapping[int, VehicleTelemetry]
     ) -> Iterator[FoxgloveOut]:
+        """The emulator's truth: the rover, and the UAVs no pipeline of this log describes."""
         if rover is not None:
             self.has_truth = True
             yield from self.rover(t_ns, rover)
+        for uav_id, state in uavs.items():
+            yield from self._uav_pose(t_ns, uav_id, state, MountedCamera())
+            yield from self._location(
+                _uav_channels(uav_id)["location"], uav_id, t_ns, state.position_m
+            )
 
-    def cycle(
-        self,
-        t_ns: int,
-        record: ConfigRecord | None,
-        inputs: CycleInputs,
-        outputs: CycleOutputs,
-        frame_logged: bool,
+    def _uav_pose(
+        self, t_ns: int, uav_id: int, telemetry: VehicleTelemetry, camera: MountedCamera
     ) -> Iterator[FoxgloveOut]:
-        """One UAV's cycle: its pose, shapes, estimate, map position and image overlays."""
-        telemetry = inputs.telemetry
-        uav_id = record.uav_id if record is not None else 0
+        """world → uavN, and once a second uavN → its camera, its shape and the camera model."""
         ch = _uav_channels(uav_id)
         tf_schema = protobuf_schema(FrameTransform)
         q = quaternion_zyx(telemetry.roll_rad, telemetry.pitch_rad, telemetry.yaw_rad)
@@ -465,7 +464,6 @@ class FoxgloveView:
             tf_schema,
             _transform(t_ns, WORLD, uav_frame(uav_id), telemetry.position_m, q),
         )
-        camera = record.pipeline.vision.camera if record is not None else MountedCamera()
         if self._due(self._next_static_ns, uav_id, t_ns, STATIC_PERIOD_NS):
             cx, cy, cz, cw = _camera_quaternion(camera.tilt_deg)
             yield (
@@ -481,6 +479,21 @@ class FoxgloveView:
             )
             yield _out(ch["scene"], _uav_static(t_ns, uav_id))
             yield _out(ch["calibration"], _calibration(t_ns, uav_id, camera))
+
+    def cycle(
+        self,
+        t_ns: int,
+        record: ConfigRecord | None,
+        inputs: CycleInputs,
+        outputs: CycleOutputs,
+        frame_logged: bool,
+    ) -> Iterator[FoxgloveOut]:
+        """One UAV's cycle: its pose, shapes, estimate, map position and image overlays."""
+        telemetry = inputs.telemetry
+        uav_id = record.uav_id if record is not None else 0
+        ch = _uav_channels(uav_id)
+        camera = record.pipeline.vision.camera if record is not None else MountedCamera()
+        yield from self._uav_pose(t_ns, uav_id, telemetry, camera)
         if not self.has_truth and inputs.rover is not None:
             yield from self.rover(t_ns, inputs.rover)
         estimate = outputs.estimate

@@ -300,7 +300,8 @@ class FlightRecorder:
             self._write(ROVER_TRUTH_CHANNEL, rover, t_ns, seq)
         for uav_id, state in (uavs or {}).items():
             self._write(uav_channel(uav_id, TRUTH_UAV), state, t_ns, seq)
-        self._write_foxglove(self._view.truth(t_ns, rover, uavs or {}), t_ns, seq)
+        unflown = {k: v for k, v in (uavs or {}).items() if k not in self._configs}
+        self._write_foxglove(self._view.truth(t_ns, rover, unflown), t_ns, seq)
         self._boundary()
 
     @_never_raises

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import math
 import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
-from companion.messages import AttitudeSetpoint, VehicleTelemetry
+from companion.messages import AttitudeSetpoint, AutopilotTime, VehicleTelemetry
 from companion.offboard.ned_frames import enu_from_ned, flu_attitude_from_frd, frd_attitude_from_flu
 from companion.offboard.vehicle_link import VehicleLink, VehicleLinkError
 
@@ -104,6 +105,16 @@ class MavsdkVehicleLink(VehicleLink):
             ("health", telemetry.subscribe_health, self._on_health),
             ("mode", telemetry.subscribe_flight_mode, self._on_mode),
         ]
+        if self.on_autopilot_time is not None:
+            # PX4 streams SYSTEM_TIME at 1 Hz on its onboard and normal links; MAVSDK's
+            # telemetry exposes only its UTC part, MavlinkDirect the whole message.
+            from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+
+            direct = MavlinkDirectAsync(self._system)
+            self._direct_plugin = direct
+            feeds.append(
+                ("system_time", lambda: direct.subscribe_message("SYSTEM_TIME"), self._on_time)
+            )
         for name, subscribe, handler in feeds:
             self._tasks.append(asyncio.create_task(self._pump(name, subscribe, handler)))
 
@@ -117,6 +128,17 @@ class MavsdkVehicleLink(VehicleLink):
             raise
         except Exception:
             log.exception("telemetry subscription %s ended", name)
+
+    def _on_time(self, message: Any) -> None:
+        fields = json.loads(message.fields_json)
+        reading = AutopilotTime(
+            t_s=self.clock(),
+            boot_time_us=int(fields["time_boot_ms"]) * 1000,
+            unix_time_us=int(fields["time_unix_usec"]),
+            source="SYSTEM_TIME",
+        )
+        if self.on_autopilot_time is not None:
+            self.on_autopilot_time(reading)
 
     def _on_position(self, item: Any) -> None:
         p, v = item.position, item.velocity

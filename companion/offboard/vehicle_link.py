@@ -9,8 +9,9 @@ with a sentence a person can act on.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 
-from companion.messages import AttitudeSetpoint, VehicleTelemetry
+from companion.messages import AttitudeSetpoint, AutopilotTime, VehicleTelemetry
 
 
 class VehicleLinkError(RuntimeError):
@@ -18,6 +19,10 @@ class VehicleLinkError(RuntimeError):
 
 
 class VehicleLink(ABC):
+    on_autopilot_time: Callable[[AutopilotTime], None] | None = None
+    """Called with each reading of the autopilot's clocks the link hears (the flight log
+    records them, so it lines up with the autopilot's own log); None: not wanted."""
+
     @abstractmethod
     async def connect(self, timeout_s: float) -> None: ...
 

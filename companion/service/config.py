@@ -38,6 +38,7 @@ from rover_link.transports.udp_radio import UdpSettings
 
 __all__ = [
     "ConfigError",
+    "LiveSettings",
     "LogSettings",
     "ServiceConfig",
     "load_service_config",
@@ -92,11 +93,31 @@ class LogSettings:
     file) keeps every consumed frame as PNG (replay runs the detector; large),
     a rate keeps that many JPEG frames per second (replay feeds the logged
     detections). ``max_size_mb``: rotate to a new segment at this size.
+    ``keep_total_mb`` / ``keep_days``: before each flight, older logs in the
+    folder are removed, oldest first, until the folder (with room for this
+    flight) fits and none is older (``companion.flight_log.retention``).
     """
 
     folder: Path | None = None
     frame_rate_hz: float | None = 5.0
     max_size_mb: float | None = None
+    keep_total_mb: float | None = None
+    keep_days: float | None = None
+
+
+@dataclass(frozen=True)
+class LiveSettings:
+    """``[live]``: serve the flight to Foxglove over its WebSocket protocol while it flies.
+
+    Off unless ``enabled = true``; bound to ``host`` (127.0.0.1: reachable
+    only from the companion itself, e.g. through an SSH tunnel), ``port``.
+    Needs ``pip install coopland[live]``; without it the flight goes on and
+    says so once.
+    """
+
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    port: int = 8765
 
 
 @dataclass(frozen=True)
@@ -109,6 +130,7 @@ class ServiceConfig:
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     source_path: str = ""
     log: LogSettings = field(default_factory=LogSettings)
+    live: LiveSettings = field(default_factory=LiveSettings)
 
     @property
     def uses_camera(self) -> bool:
@@ -215,11 +237,32 @@ def _log(t: ConfigTable, config_dir: Path) -> LogSettings:
             t.error("frame_rate_hz", 'a rate in Hz >= 0, or "all"', raw_rate)
     else:
         rate = t.number("frame_rate_hz", d.frame_rate_hz or 0.0, 0.0)
-    max_mb = t.number("max_size_mb", 0.0, 0.0, low_open=True) if "max_size_mb" in t.data else None
-    t.close(tuple(sorted(t.used)))
-    return LogSettings(
-        folder=(config_dir / folder) if folder else None, frame_rate_hz=rate, max_size_mb=max_mb
+
+    def optional_size(key: str) -> float | None:
+        return t.number(key, 0.0, 0.0, low_open=True) if key in t.data else None
+
+    max_mb, keep_mb, keep_days = (
+        optional_size(k) for k in ("max_size_mb", "keep_total_mb", "keep_days")
     )
+    t.close(("folder", "frame_rate_hz", "max_size_mb", "keep_total_mb", "keep_days"))
+    return LogSettings(
+        folder=(config_dir / folder) if folder else None,
+        frame_rate_hz=rate,
+        max_size_mb=max_mb,
+        keep_total_mb=keep_mb,
+        keep_days=keep_days,
+    )
+
+
+def _live(t: ConfigTable) -> LiveSettings:
+    d = LiveSettings()
+    settings = LiveSettings(
+        enabled=t.flag("enabled", d.enabled),
+        host=t.text("host", d.host),
+        port=t.integer("port", d.port, 0, 65535),
+    )
+    t.close(tuple(sorted(t.used)))
+    return settings
 
 
 def _camera(data: Any, path: str, errors: list[str]) -> CameraConfig | None:
@@ -253,6 +296,7 @@ def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path)
     vision = _vision(top.table("vision", required=False))
     watchdog = _watchdog(top.table("watchdog", required=False))
     log_settings = _log(top.table("log", required=False), config_dir)
+    live = _live(top.table("live", required=False))
     top.used.add("camera")
     camera = _camera(data.get("camera"), source, errors)
     top.close(tuple(sorted(top.used)))
@@ -260,7 +304,9 @@ def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path)
         top.error("camera", f"a [camera] table: estimator {mission.estimator!r} needs a camera")
     if errors:
         raise ConfigError(errors)
-    return ServiceConfig(vehicle, mission, link, camera, vision, watchdog, source, log_settings)
+    return ServiceConfig(
+        vehicle, mission, link, camera, vision, watchdog, source, log_settings, live
+    )
 
 
 def load_service_config(path: str | Path) -> ServiceConfig:

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from companion.estimation.estimator_factory import build_estimator
-from companion.flight_log import FlightRecorder, RecordingPipeline
+from companion.flight_log import RecordingPipeline
 from companion.landing.uav_phase import phase_of
 from companion.messages import (
     AttitudeSetpoint,
@@ -55,6 +55,7 @@ from companion.rover_client import RoverLinkClient
 from companion.safety.watchdog import Ages, ApplicationWatchdog, SafetyAction
 from companion.sensing.camera_source import CameraSource
 from companion.service.config import ServiceConfig
+from companion.service.flight_log_setup import flight_recorder
 from rover_link.systemd_health import ServiceHealth, watchdog_interval_s
 from rover_link.transports.base import TransportError
 
@@ -112,34 +113,6 @@ def service_clock() -> Callable[[], float]:
     return clock
 
 
-SERVICE_LOG_CLOCK = (
-    "monotonic: CLOCK_MONOTONIC in s since the companion service started "
-    "(log time = each cycle's telemetry stamp)"
-)
-
-
-def flight_recorder(config: ServiceConfig) -> FlightRecorder | None:
-    """This run's log from ``[log]`` (None without one): one file per run, named by its start.
-
-    A folder that cannot be written is reported by the recorder (one error)
-    and the flight goes on unrecorded.
-    """
-    settings = config.log
-    if settings.folder is None:
-        return None
-    started = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    path = settings.folder / f"uav{config.mission.uav_id}_{started}.mcap"
-    max_bytes = None if settings.max_size_mb is None else int(settings.max_size_mb * 1e6)
-    log.info("recording this flight to %s", path)
-    return FlightRecorder(
-        path,
-        clock_description=SERVICE_LOG_CLOCK,
-        frame_rate_hz=settings.frame_rate_hz,
-        frame_format="png" if settings.frame_rate_hz is None else "jpeg",
-        max_bytes=max_bytes,
-    )
-
-
 def idle_setpoint(t_s: float, yaw_rad: float) -> AttitudeSetpoint:
     """Level, zero thrust: what a vehicle resting on the pad is sent (PX4 then disarms)."""
     return AttitudeSetpoint(t_s, 0.0, 0.0, yaw_rad, 0.0, 0.0)
@@ -174,6 +147,8 @@ class FlightService:
         if self.recorder is not None:  # records every cycle, on the pipeline's thread
             self.pipeline = RecordingPipeline(self.pipeline, self.recorder)  # type: ignore[assignment]
             self.recorder.capture_log_lines(clock)  # and the service's log lines, on /log
+            recorder, uav_id = self.recorder, config.mission.uav_id  # and PX4's clock readings,
+            vehicle.on_autopilot_time = lambda r: recorder.record_autopilot_time(uav_id, r)  # .ulg
         self.watchdog = ApplicationWatchdog(config.watchdog)
         self.period_s = 1.0 / config.mission.control_rate_hz
         self.stage = Stage.STARTING
