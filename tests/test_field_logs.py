@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import asyncio
 import os
-import threading
 import time
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
-from pymavlink import mavutil
 
 from companion.flight_log import FlightLog
 from companion.flight_log.retention import Retention, flight_logs, prune
@@ -19,6 +18,9 @@ from companion.offboard.mavsdk_link import MavsdkVehicleLink
 from companion.service.config import ConfigError, parse_service_config
 from companion.service.flight_log_setup import flight_recorder
 from emulator.loopback_ports import free_tcp_port, free_udp_port
+from emulator.mavlink_vehicle import EmulatedPx4
+from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
+from emulator.scenario import VehicleSpec
 
 REPO = Path(__file__).resolve().parents[1]
 FIELD_CONFIG = REPO / "companion/examples/companion-px4-serial.toml"
@@ -110,43 +112,25 @@ def test_the_service_prunes_then_records_and_serves_live_on_loopback(tmp_path):
     assert FlightLog(recorder.paths[0]).complete
 
 
-def test_mavsdk_reads_px4s_system_time_into_clock_readings_for_the_log(tmp_path):
-    """A MAVLink peer streaming HEARTBEAT and SYSTEM_TIME as PX4 does (1 Hz on its onboard
-    link; faster here); MAVSDK's MavlinkDirect hands each to the link, the log records it."""
+@pytest.mark.asyncio
+async def test_mavsdk_reads_the_emulated_px4s_system_time_into_clock_readings_for_the_log():
+    """The emulated PX4 streams SYSTEM_TIME as PX4 does (1 Hz); MAVSDK's MavlinkDirect hands
+    each to the link as an AutopilotTime: PX4's boot time against the companion's clock."""
     port = free_udp_port()
-    boot_offset_ms = 987_654
-    stop = threading.Event()
-
-    def px4() -> None:
-        peer = mavutil.mavlink_connection(
-            f"udpout:127.0.0.1:{port}", source_system=1, source_component=1
-        )
-        booted = time.monotonic()
-        while not stop.is_set():
-            peer.mav.heartbeat_send(2, 12, 1, 0, 4)
-            boot_ms = round((time.monotonic() - booted) * 1000) + boot_offset_ms
-            peer.mav.system_time_send(int(time.time() * 1e6), boot_ms)
-            time.sleep(0.1)
-        peer.close()
-
-    sender = threading.Thread(target=px4, daemon=True)
-    sender.start()
+    airframe = PointMassQuadrotor(VehicleSpec(), QuadrotorState(np.zeros(3), np.zeros(3)))
     readings = []
-
-    async def fly() -> None:
+    async with EmulatedPx4(1, port, airframe, stream_rates_hz={"SYSTEM_TIME": 10.0}):
         link = MavsdkVehicleLink(f"udpin://127.0.0.1:{port}", clock=time.monotonic)
         link.on_autopilot_time = readings.append
-        await link.connect(10.0)
-        await asyncio.sleep(1.0)
-        await link.close()
-
-    try:
-        asyncio.run(fly())
-    finally:
-        stop.set()
-        sender.join(5)
+        try:
+            await link.connect(10.0)
+            await asyncio.sleep(1.0)
+        finally:
+            await link.close()
     assert len(readings) >= 5
     offsets = [r.t_s - r.boot_time_us * 1e-6 for r in readings]
     assert max(offsets) - min(offsets) < 0.05  # one clock against the other, steady
-    assert all(r.source == "SYSTEM_TIME" and r.unix_time_us > 1.7e15 for r in readings)
-    assert readings[0].boot_time_us >= boot_offset_ms * 1000
+    assert all(r.source == "SYSTEM_TIME" and abs(r.unix_time_us * 1e-6 - time.time()) < 60
+               for r in readings)  # fmt: skip
+    boots = [r.boot_time_us for r in readings]
+    assert boots == sorted(boots) and boots[-1] - boots[0] >= 0.5e6

@@ -11,6 +11,7 @@ SET_MESSAGE_INTERVAL as on PX4. Position, velocity and attitude come from
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -42,6 +43,7 @@ DEFAULT_STREAM_RATES_HZ: Mapping[str, float] = {
     "SYS_STATUS": 5.0,
     "BATTERY_STATUS": 2.0,
     "GPS_RAW_INT": 5.0,
+    "SYSTEM_TIME": 1.0,  # PX4 streams it at 1 Hz on its onboard and normal links
 }
 """PX4's "onboard" link profile, roughly: fast state for a companion, the rest slow."""
 
@@ -116,6 +118,7 @@ class TelemetryStreams:
             mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
             mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self.gps_raw,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
         }
         rates = dict(DEFAULT_STREAM_RATES_HZ)
         rates.update(rates_hz or {})
@@ -155,6 +158,12 @@ class TelemetryStreams:
         return True
 
     # ---------------------------------------------------------------- the messages
+
+    def system_time(self) -> None:
+        """PX4's UTC (the wall clock here, as a GNSS-synced PX4's) and its time since boot:
+        what a companion lines its log up with the ULog by (ULog stamps are boot time)."""
+        self.encoder.system_time_send(round(time.time() * 1e6), self._time_boot_ms())
+        self._sent()
 
     def heartbeat(self) -> None:
         ap = self.autopilot
