@@ -318,5 +318,10 @@ async def test_a_service_stopped_cleanly_finishes_its_log_which_replays_identica
     (log_path,) = service.recorder.paths
     log = FlightLog(log_path)
     assert log.complete and log.configs()[1].estimator == "truth"
+    # PX4's clock (the emulated PX4's SYSTEM_TIME at 1 Hz, through MAVSDK): what lines it up
+    # with the autopilot's .ulg (companion ulog --align).
+    readings = [m.message for m in log.messages({"autopilot_time"})]
+    assert readings and all(r.source == "SYSTEM_TIME" for r in readings)
+    assert all(m.channel.topic == "/uav1/autopilot_time" for m in log.messages({"autopilot_time"}))
     report = replay(log_path)
     assert report.identical and report.setpoints_compared >= 50
