@@ -56,6 +56,13 @@ async def _receive(url: str, topics: tuple[str, ...], timeout_s: float) -> dict[
                         got.setdefault(c["topic"] + "#schema", []).append(c["schemaName"])
                     if subs:
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                elif message.get("op") == "status" and "Unknown channel ID" in message["message"]:
+                    # The SDK can see a subscription before it has filed the channel it just
+                    # advertised: ask again, as a client whose panel opens a moment later would.
+                    channel_id = int(message["message"].rsplit(":", 1)[1])
+                    await asyncio.sleep(0.05)
+                    retry = [{"id": 100 + channel_id, "channelId": channel_id}]
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": retry}))
             elif raw[0] == MESSAGE_DATA:
                 sub_id, log_time = struct.unpack_from("<IQ", raw, 1)
                 got[subscribed[sub_id]].append((log_time, raw[13:]))
