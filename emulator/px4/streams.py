@@ -58,6 +58,7 @@ GCS_STREAM_RATES_HZ: Mapping[str, float] = {
     "SYS_STATUS": 1.0,
     "BATTERY_STATUS": 0.5,
     "GPS_RAW_INT": 1.0,
+    "SYSTEM_TIME": 1.0,
 }
 """PX4's "normal" link profile (what SITL streams to a ground station on 14550), roughly."""
 
