@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.flight_log import FlightRecorder
+from companion.flight_log.live_view import LiveView, LiveViewError, parse_address
 from emulator.camera_renderer import CameraRenderer
 from emulator.camera_stream import CameraStreamServer
 from emulator.pad_surface import pad_or_ground
@@ -41,6 +43,7 @@ from emulator.px4.modes import POSCTL
 from emulator.px4.streams import GCS_STREAM_RATES_HZ
 from emulator.px4.world import SurfaceSample, flat_ground
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
+from emulator.recorded_run import EMULATOR_MAP_ORIGIN
 from emulator.rover_motion import RoverMotion
 from emulator.scenario import Scenario, VehicleSpec
 from emulator.scenario_loader import ScenarioError, load_scenario
@@ -50,6 +53,7 @@ from rover_link.messages import RoverState
 DEFAULT_API_PORT = 14540
 DEFAULT_GCS_PORT = 14550
 PHYSICS_RATE_HZ = 200.0
+LIVE_EVERY = 4  # physics ticks per live-view update: 50 Hz, as the hil truth log
 GROUND_SPACING_M = 2.0
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
@@ -76,8 +80,10 @@ class VehicleHost:
         gcs_port: int = DEFAULT_GCS_PORT,
         camera_port: int = 0,
         vehicles: int = 1,
+        live: FlightRecorder | None = None,
     ) -> None:
         self.scenario = scenario
+        self.live = live  # the Foxglove live view of the truth (--live), fed at 50 Hz
         self.host = host
         self.api_port = api_port
         self.gcs_port = gcs_port
@@ -199,6 +205,7 @@ class VehicleHost:
         loop = asyncio.get_running_loop()
         period = 1.0 / PHYSICS_RATE_HZ
         wake = loop.time()
+        tick = 0
         while not stop.is_set():
             if self.motion is not None:
                 self.rover = self.motion.state_at(self.now_s())
@@ -207,6 +214,14 @@ class VehicleHost:
                 v.api.advance_to(now)
                 if v.gcs is not None:
                     v.gcs.advance_to(now)
+            if self.live is not None and tick % LIVE_EVERY == 0:
+                t = self.now_s()
+                truth = {
+                    v.uav_id: v.api.airframe.telemetry(t, armed=v.api.armed, landed=v.api.landed)
+                    for v in self.vehicles
+                }
+                self.live.record_truth(t, rover=self.rover, uavs=truth)
+            tick += 1
             wake += period
             delay = wake - loop.time()
             if delay < -0.25:
@@ -260,6 +275,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--vehicles", type=int, default=1, help="without a scenario: this many, on the ground"
     )
+    p.add_argument(
+        "--live",
+        metavar="[HOST:]PORT",
+        help="serve the rover and the vehicles live to Foxglove (WebSocket, host 127.0.0.1)",
+    )
 
 
 async def _serve(host: VehicleHost) -> None:
@@ -295,16 +315,34 @@ def main(args: argparse.Namespace) -> int:
     if args.vehicles < 1 or args.api_port + args.vehicles - 1 > 65535:
         print(f"emulator: --vehicles: expected 1 or more, got {args.vehicles}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    live = None
+    if args.live:
+        try:
+            view = LiveView(*parse_address(args.live), name="coopland vehicle")
+        except (ValueError, LiveViewError) as exc:
+            print(f"emulator: --live: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        live = FlightRecorder(
+            None,
+            clock_description="vehicle: s since the vehicles came up",
+            live=view,
+            geodetic_origin=EMULATOR_MAP_ORIGIN,
+        )
+        print(f"live view: {view.url}", flush=True)
     host = VehicleHost(
         scenario,
         api_port=args.api_port,
         gcs_port=args.gcs_port,
         camera_port=args.camera_port,
         vehicles=args.vehicles,
+        live=live,
     )
     try:
         asyncio.run(_serve(host))
     except OSError as exc:
         print(f"emulator: vehicle: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    finally:
+        if live is not None:
+            live.close()
     return EXIT_OK

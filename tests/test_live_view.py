@@ -119,3 +119,28 @@ def test_a_recorder_can_serve_live_without_writing_a_file(tmp_path):
     assert recorder.recording and recorder.paths == []
     recorder.close()
     assert not recorder.recording and not view.recording
+
+
+def test_emulator_vehicle_serves_the_rover_and_each_vehicle_live():
+    from emulator.loopback_ports import free_udp_port_range
+
+    port = free_tcp_port()
+    api = free_udp_port_range(2)
+    scenario = str(REPO / "scenarios/paper-9a-two-uav-straight.toml")
+    vehicles = subprocess.Popen(
+        [sys.executable, "-m", "emulator", "vehicle", scenario,
+         "--api-port", str(api), "--gcs-port", "0", "--live", f"127.0.0.1:{port}"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        topics = ("/tf/rover", "/tf/uav1", "/tf/uav2", "/tf/uav2/camera", "/rover/scene")
+        got = asyncio.run(_receive(f"ws://127.0.0.1:{port}", topics, timeout_s=15.0))
+    finally:
+        vehicles.terminate()
+        out, err = vehicles.communicate(timeout=30)
+    assert all(len(got[t]) >= 3 for t in topics), ({t: len(got[t]) for t in topics}, err)
+    start = FrameTransform.FromString(got["/tf/uav2"][0][1]).translation
+    rover = FrameTransform.FromString(got["/tf/rover"][0][1]).translation
+    assert start.z == pytest.approx(10.0, abs=0.5)  # Fig. 9a: 10 m up, 4 m to the side
+    assert abs(start.y - rover.y) == pytest.approx(4.0, abs=0.5)
+    assert f"live view: ws://127.0.0.1:{port}" in out
