@@ -71,7 +71,10 @@ class MavsdkVehicleLink(VehicleLink):
     async def connect(self, timeout_s: float) -> None:
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
-        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        # A companion computer of the vehicle it flies (PX4 sees no second ground station):
+        # MAVSDK's component 195, on the autopilot's own system id.
+        config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        config.system_id = self.expected_system_id or config.system_id
         self._mavsdk = Mavsdk(config)
         try:
             await asyncio.wait_for(self._mavsdk.add_any_connection(self.connection_url), 5.0)
