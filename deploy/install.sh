@@ -11,7 +11,8 @@
 #                           is not relocatable, so a staged venv only runs at DIR
 #   --no-enable             install the units but do not enable them
 #   --keep-config           with --uninstall: leave /etc/coopland in place
-#   --python PY             the Python 3.11 to build the venv with (default python3.11 or python3)
+#   --python PY             the Python (3.11, 3.12 or 3.13) to build the venv with (default: the
+#                           system's python3 if it is one of those, else python3.13 ... python3.11)
 #   --pip-args "ARGS"       extra arguments for pip, e.g. "--no-index --find-links wheels/" for an
 #                           offline install from wheels fetched on another machine (the tests use
 #                           "--no-deps --no-index --no-build-isolation": only coopland itself)
@@ -44,7 +45,7 @@ while [ $# -gt 0 ]; do
         --keep-config) keep_config=1; shift ;;
         --python) python_bin="${2:?--python needs an interpreter}"; shift 2 ;;
         --pip-args) pip_args="${2-}"; shift 2 ;;
-        -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,23p' "$0"; exit 0 ;;
         *) die "unknown option '$1' (see --help)" ;;
     esac
 done
@@ -148,12 +149,21 @@ if [ "$uninstall" -eq 1 ]; then
     exit 0
 fi
 
+supported_python() { "$1" -c 'import sys; sys.exit(not (3, 11) <= sys.version_info[:2] <= (3, 13))'; }
 if [ -z "$python_bin" ]; then
-    python_bin="$(command -v python3.11 || command -v python3 || true)"
+    for candidate in python3 python3.13 python3.12 python3.11; do
+        candidate="$(command -v "$candidate" || true)"
+        if [ -n "$candidate" ] && supported_python "$candidate" 2>/dev/null; then
+            python_bin="$candidate"
+            break
+        fi
+    done
 fi
-[ -n "$python_bin" ] || die "no python3 found (need Python 3.11: apt install python3 python3-venv)"
-"$python_bin" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' \
-    || die "$python_bin is not Python 3.11"
+[ -n "$python_bin" ] || die "no Python 3.11-3.13 found (apt install python3 python3-venv)"
+supported_python "$python_bin" \
+    || die "$python_bin is Python $("$python_bin" -c 'import sys; print(sys.version.split()[0])'), not 3.11-3.13"
+"$python_bin" -c 'import ensurepip, venv' 2>/dev/null \
+    || die "$python_bin cannot make a venv with pip (apt install python3-venv)"
 
 make_dir "$prefix"
 record_dirs
