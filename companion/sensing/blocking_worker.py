@@ -92,3 +92,19 @@ class BlockingWorker:
                     future.set_result(result)
         finally:
             self._exited.set_result(None)
+
+
+def post_to_loop(
+    loop: asyncio.AbstractEventLoop | None, fn: Callable[..., Any], *args: Any
+) -> bool:
+    """From a worker thread, have ``fn(*args)`` run on ``loop``; False once the loop has closed.
+
+    A closed loop means nobody reads any more: the caller's thread should stop.
+    """
+    if loop is None:
+        return True
+    try:
+        loop.call_soon_threadsafe(fn, *args)
+    except RuntimeError:
+        return False
+    return True

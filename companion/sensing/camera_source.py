@@ -11,6 +11,8 @@ silently ignored.
 
 Timestamps (``CameraFrame.t_s``) are capture times, never arrival times:
 
+- ``picamera2``: libcamera's sensor timestamp (start of exposure), moved
+  onto the injected clock by its age;
 - live devices (``v4l2``, ``gstreamer``): the injected clock (default
   ``time.monotonic``) read in the capture thread the moment ``grab()``
   returns, before the image is decoded — so it includes the driver's latency
@@ -136,6 +138,11 @@ CAMERA_BACKENDS: dict[str, CameraBackend] = {
         required=("path",),
         optional=("rate_hz", "loop", "realtime", "filename_time_unit"),
     ),
+    "picamera2": CameraBackend(
+        "companion.sensing.picamera2_capture",
+        "Picamera2Capture",
+        optional=("camera_index", "width_px", "height_px", "rate_hz"),
+    ),
     "emulator-stream": CameraBackend(
         "companion.sensing.emulator_stream",
         "EmulatorStreamSource",
@@ -157,6 +164,10 @@ class CameraConfig:
       ``width_px``, ``height_px``, ``rate_hz`` (requested frame rate) and
       ``fourcc`` ("MJPG", "YUYV") asked of the driver.
     - ``gstreamer``: ``pipeline``, ending in ``appsink``.
+    - ``picamera2``: a Raspberry Pi camera module through Picamera2
+      (``python3-picamera2`` from apt): ``camera_index`` (0: the first
+      camera libcamera lists), ``width_px`` × ``height_px`` (640 × 480) at
+      ``rate_hz`` (30).
     - ``file``: ``path`` to a video; ``rate_hz`` overrides its timestamps;
       ``loop`` restarts at the end; ``realtime`` (default true) releases
       frames at their recorded pace, false as fast as they are read.
@@ -174,6 +185,7 @@ class CameraConfig:
 
     kind: str
     device: str = ""
+    camera_index: int = 0
     pipeline: str = ""
     path: str = ""
     host: str = "127.0.0.1"
@@ -266,6 +278,11 @@ def _optional_size(value: object) -> str | None:
     return None if ok else "a whole number of pixels > 0"
 
 
+def _index(value: object) -> str | None:
+    ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
+    return None if ok else "a whole number >= 0"
+
+
 def _port(value: object) -> str | None:
     ok = isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= 65535
     return None if ok else "a whole number in 1..65535"
@@ -291,6 +308,7 @@ def _non_empty_string(value: object) -> str | None:
 _CHECKS: dict[str, Callable[[object], str | None]] = {
     "kind": _string,
     "device": _string,
+    "camera_index": _index,
     "pipeline": _string,
     "path": _string,
     "host": _non_empty_string,
@@ -327,6 +345,7 @@ class CameraSource(ABC):
         self._reading = False
         self._frames_received = 0
         self._frames_dropped = 0
+        self._newest: CameraFrame | None = None
         self._wake = asyncio.Event()
 
     @property
@@ -430,6 +449,29 @@ class CameraSource(ABC):
     def _notify(self) -> None:
         """Wake a napping read (call on the loop's thread)."""
         self._wake.set()
+
+    # Live sources keep only the newest frame: a slow reader gets a fresh image, never a
+    # backlog, and each frame it missed counts in ``frames_dropped``.
+
+    def _offer_newest(self, frame: CameraFrame) -> None:
+        """Make ``frame`` the one the next read returns (call on the loop's thread)."""
+        if self._newest is not None:
+            self._frames_dropped += 1
+        self._newest = frame
+        self._notify()
+
+    async def _read_newest(self, timeout_s: float) -> CameraFrame | None:
+        """The frame ``_offer_newest`` left, waiting for one up to ``timeout_s``."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while not self._closed:
+            if self._newest is not None:
+                frame, self._newest = self._newest, None
+                return frame
+            if deadline - loop.time() <= 0.0:
+                return None
+            await self._nap(deadline - loop.time())
+        return None
 
     def _no_frame_reason(self, timeout_s: float) -> str:
         """Why the last read came back empty; backends that know more say more."""

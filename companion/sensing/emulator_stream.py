@@ -47,7 +47,6 @@ class EmulatorStreamSource(CameraSource):
         self.config = config
         self._worker = BlockingWorker(f"camera {self.name} decoder")
         self._receiver: asyncio.Task[None] | None = None
-        self._latest: CameraFrame | None = None
         self._link = "not connected yet"
         self._connections = 0
 
@@ -63,16 +62,7 @@ class EmulatorStreamSource(CameraSource):
         )
 
     async def _read_internal(self, timeout_s: float) -> CameraFrame | None:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout_s
-        while not self._closed:
-            if self._latest is not None:
-                frame, self._latest = self._latest, None
-                return frame
-            if deadline - loop.time() <= 0.0:
-                return None
-            await self._nap(deadline - loop.time())
-        return None
+        return await self._read_newest(timeout_s)
 
     async def _close_internal(self) -> None:
         if self._receiver is not None:
@@ -80,7 +70,7 @@ class EmulatorStreamSource(CameraSource):
             await asyncio.wait({self._receiver}, timeout=_CLOSE_TIMEOUT_S)
             self._receiver = None
         await self._worker.stop(_CLOSE_TIMEOUT_S)
-        self._latest = None
+        self._newest = None
 
     def _no_frame_reason(self, timeout_s: float) -> str:
         return f"no frame from {self.name} within {timeout_s:g} s: {self._link}"
@@ -116,12 +106,9 @@ class EmulatorStreamSource(CameraSource):
                 frame = await self._worker.run(
                     decode_frame, header, payload, timeout_s=_DECODE_TIMEOUT_S
                 )
-                if self._latest is not None:
-                    self._frames_dropped += 1
-                self._latest = frame
                 streamed = True
                 self._link = "streaming"
-                self._notify()
+                self._offer_newest(frame)
         except asyncio.IncompleteReadError:
             return "the server closed the connection", streamed
         except TimeoutError:

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import cv2
 
 from companion.messages import CameraFrame
-from companion.sensing.blocking_worker import BlockingWorker
+from companion.sensing.blocking_worker import BlockingWorker, post_to_loop
 from companion.sensing.camera_source import (
     CameraConfig,
     CameraOpenError,
@@ -251,11 +251,7 @@ class OpenCVCapture(CameraSource):
         return True
 
     def _post(self, item: CameraFrame | _Trouble | _End) -> None:
-        loop = self._loop
-        try:
-            if loop is not None:
-                loop.call_soon_threadsafe(self._accept, item)
-        except RuntimeError:  # the loop has closed: nobody is reading any more
+        if not post_to_loop(self._loop, self._accept, item):
             self._stop.set()
 
     # --- back on the event loop --------------------------------------------------------
