@@ -13,6 +13,8 @@
 #   --keep-config           with --uninstall: leave /etc/coopland in place
 #   --python PY             the Python (3.11, 3.12 or 3.13) to build the venv with (default: the
 #                           system's python3 if it is one of those, else python3.13 ... python3.11)
+#   --system-site-packages  let the venv see apt's Python packages (python3-picamera2 for a Pi
+#                           camera module); the venv's own pins still come first
 #   --pip-args "ARGS"       extra arguments for pip, e.g. "--no-index --find-links wheels/" for an
 #                           offline install from wheels fetched on another machine (the tests use
 #                           "--no-deps --no-index --no-build-isolation": only coopland itself)
@@ -32,6 +34,7 @@ uninstall=0
 keep_config=0
 python_bin=""
 pip_args=""
+venv_args=()
 
 die() { echo "install.sh: $*" >&2; exit 2; }
 say() { echo "coopland: $*"; }
@@ -45,7 +48,8 @@ while [ $# -gt 0 ]; do
         --keep-config) keep_config=1; shift ;;
         --python) python_bin="${2:?--python needs an interpreter}"; shift 2 ;;
         --pip-args) pip_args="${2-}"; shift 2 ;;
-        -h|--help) sed -n '2,23p' "$0"; exit 0 ;;
+        --system-site-packages) venv_args+=(--system-site-packages); shift ;;
+        -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
         *) die "unknown option '$1' (see --help)" ;;
     esac
 done
@@ -184,9 +188,8 @@ gid="$(awk -F: '$1 == "coopland" { print $3 }' "$root/etc/group")"
 [ -n "$gid" ] || die "systemd-sysusers did not create the group 'coopland' in $root/etc/group"
 
 say "virtual environment in $prefix/venv (pinned dependencies)"
-if [ ! -x "$prefix/venv/bin/python" ]; then
-    "$python_bin" -m venv "$prefix/venv"
-fi
+# Again over an existing venv: --system-site-packages is switched on or off in place.
+"$python_bin" -m venv "${venv_args[@]}" "$prefix/venv"
 # shellcheck disable=SC2086  # pip_args is a list of words on purpose
 "$prefix/venv/bin/python" -m pip install --quiet --disable-pip-version-check $pip_args \
     "$source_dir"

@@ -106,7 +106,12 @@ def test_install_twice_verify_then_uninstall_leaves_nothing_behind(
     install = ("--role", "rover", "--python", _base_python(), "--pip-args", "--no-deps")
     _install(checkout_copy, staged_root, *install)
     first = _snapshot(staged_root)
-    _install(checkout_copy, staged_root, *install)  # again: updates in place, changes nothing
+    venv_cfg = staged_root / "opt/coopland/venv/pyvenv.cfg"
+    assert "include-system-site-packages = false" in venv_cfg.read_text()
+    # Again (with apt's packages visible, as for picamera2): updates in place, changes nothing
+    # outside the venv.
+    _install(checkout_copy, staged_root, *install, "--system-site-packages")
+    assert "include-system-site-packages = true" in venv_cfg.read_text()
     second = _snapshot(staged_root)
     venv_files = "opt/coopland/venv/"
     assert {k: v for k, v in first.items() if not k.startswith(venv_files)} == {
@@ -202,3 +207,25 @@ def test_can0_bitrate_matches_the_can_example() -> None:
     network = (DEPLOY / "network" / "80-coopland-can0.network").read_text()
     assert "BitRate=500K" in network
     assert "bitrate = 500000" in (REPO / "rover_link" / "examples" / "rover-can.toml").read_text()
+
+
+def _unsupported_python() -> str | None:
+    """A real interpreter outside 3.11-3.13 on this machine (pyenv keeps old ones), if any."""
+    pyenv = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"
+    for path in sorted(pyenv.glob("3.*/bin/python3")):
+        version = path.parent.parent.name.split(".")
+        if len(version) >= 2 and version[1].isdigit() and not 11 <= int(version[1]) <= 13:
+            return str(path)
+    return None
+
+
+@needs_root_and_systemd
+@pytest.mark.skipif(_unsupported_python() is None, reason="no Python outside 3.11-3.13 here")
+def test_install_refuses_a_python_outside_3_11_to_3_13_and_writes_nothing(staged_root: Path):
+    before = _snapshot(staged_root)
+    python = _unsupported_python()
+    command = ["bash", str(DEPLOY / "install.sh"), "--root", str(staged_root), "--python", python]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 2
+    assert "not 3.11-3.13" in result.stderr
+    assert _snapshot(staged_root) == before
