@@ -1,24 +1,88 @@
-"""``python -m companion``: the on-vehicle app's commands (SPEC §5.2)."""
+"""``python -m companion`` / ``companion``: the on-vehicle app's commands.
+
+The help texts are written for a terminal (plain text, exit codes spelled
+out); what they promise is tested in tests/test_cli_help.py.
+"""
 
 from __future__ import annotations
 
 import argparse
 
+from rover_link.version import version_text
+
+_DESCRIPTION = """\
+coopland's companion, on each UAV next to PX4: the flight service (run), its
+config check (check-config) and the flight-log replay (replay).
+"""
+
+_RUN_DESCRIPTION = """\
+The on-vehicle service: reads the camera and the rover link, estimates the
+rover, and streams attitude setpoints to PX4 through MAVSDK. It starts
+disengaged and never arms or engages by itself (see README, Safety).
+
+exit status:
+  0  the mission ended normally (landed, or at its goal), or it was stopped
+     (SIGTERM / SIGINT)
+  1  the flight ended early: a safe action took over, or the autopilot,
+     the rover link or the camera could not be opened
+  2  the config does not validate (every wrong key is named on stderr)
+"""
+
+_CHECK_DESCRIPTION = """\
+Validate a service config and exit; opens nothing (no autopilot, camera or
+radio), so it is safe to run next to a flying service.
+
+exit status: 0 the config is good, 2 it is not (every wrong key is named on
+stderr)
+"""
+
+_REPLAY_DESCRIPTION = """\
+Feed a flight log's recorded inputs through the same pipeline and compare
+the setpoints it makes with the recorded ones.
+
+exit status: 0 identical, 1 different (or no setpoint to compare),
+2 the log cannot be read or replayed
+"""
+
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="companion", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="the on-vehicle service: fly offboard through MAVSDK")
-    run.add_argument("--config", required=True, help="the service's TOML config")
-    run.add_argument("--stats-json", help="write setpoint counts and latency here on exit")
-    run.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
-    check = sub.add_parser("check-config", help="validate a service config; exit 2 if bad")
-    check.add_argument("--config", required=True, help="the service's TOML config")
+    raw = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(
+        prog="companion", description=_DESCRIPTION, formatter_class=raw
+    )
+    parser.add_argument("--version", action="version", version=version_text("companion"))
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    run = sub.add_parser(
+        "run",
+        help="the on-vehicle service: fly offboard through MAVSDK (exit 0 ok, 1 ended early, "
+        "2 bad config)",
+        description=_RUN_DESCRIPTION,
+        formatter_class=raw,
+    )
+    run.add_argument("--config", required=True, metavar="FILE.toml", help="the service's config")
+    run.add_argument(
+        "--stats-json", metavar="OUT.json", help="write setpoint counts and latency here on exit"
+    )
+    run.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING"),
+        help="least severe level written to stderr (the journal) (default INFO)",
+    )
+    check = sub.add_parser(
+        "check-config",
+        help="validate a service config; exit 0 good, 2 bad",
+        description=_CHECK_DESCRIPTION,
+        formatter_class=raw,
+    )
+    check.add_argument("--config", required=True, metavar="FILE.toml", help="the service's config")
     from companion.flight_log.replay import add_replay_arguments
 
     replay = sub.add_parser(
         "replay",
         help="feed a flight log's inputs through the pipeline; exit 0 identical, 1 not, 2 bad log",
+        description=_REPLAY_DESCRIPTION,
+        formatter_class=raw,
     )
     add_replay_arguments(replay)
     from companion.flight_log.ulog_to_mcap import add_ulog_arguments

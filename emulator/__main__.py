@@ -1,6 +1,8 @@
-"""``python -m emulator``: run a scenario and score it (SPEC §5.2).
+"""``python -m emulator`` / ``emulator``: fly scenarios, campaigns and the bench.
 
-Exit status: 0 when every UAV landed, 1 when any did not, 2 on bad input.
+``emulator run`` exits 0 when every UAV landed, 1 when any did not, 2 on bad
+input or when ``--log`` could not be written (the run is still flown and
+scored, its JSON and plot written, so the landing result is not lost).
 """
 
 from __future__ import annotations
@@ -11,8 +13,33 @@ import sys
 from pathlib import Path
 
 from emulator.scenario_loader import ESTIMATORS, ScenarioError, load_scenario
+from rover_link.version import version_text
 
 EXIT_LANDED, EXIT_NOT_LANDED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_NOT_RECORDED = EXIT_BAD_INPUT  # --log's file could not be written: the output asked is bad
+
+_DESCRIPTION = """\
+coopland's emulator: emulated PX4s, rover and camera standing in for the
+vehicles. run flies one scenario and scores it, campaign flies many (Monte
+Carlo, on dask), bench prints the performance figures.
+"""
+
+_RUN_DESCRIPTION = """\
+Fly a scenario and score every landing.
+
+exit status:
+  0  every UAV landed
+  1  some UAV did not land (or landed unsafely)
+  2  bad input: the scenario or an option is refused (the message names the
+     file, the key and what was expected), or --log could not be written
+     (the run is still flown and scored; --json and --plot are written)
+"""
+
+_MODE_HELP = (
+    "fast (default): one process on a simulated clock, far faster than real time; "
+    "hil: each UAV an emulated PX4 on loopback UDP, each companion a separate process "
+    "through MAVSDK, the rover daemon over the UDP radio link, in real time"
+)
 
 
 DEFAULT_LOG_FRAME_RATE_HZ = 5.0
@@ -52,11 +79,18 @@ def _live_address(text: str) -> tuple[str, int]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="emulator", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="fly a scenario and score the landings")
-    run.add_argument("scenario", help="scenario TOML file (SPEC §5.1)")
-    run.add_argument("--mode", choices=("fast", "hil"), default="fast")
+    raw = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(prog="emulator", description=_DESCRIPTION, formatter_class=raw)
+    parser.add_argument("--version", action="version", version=version_text("emulator"))
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    run = sub.add_parser(
+        "run",
+        help="fly a scenario and score the landings (exit 0 all landed, 1 not, 2 bad input)",
+        description=_RUN_DESCRIPTION,
+        formatter_class=raw,
+    )
+    run.add_argument("scenario", help="scenario TOML file (see scenarios/ and README, Scenarios)")
+    run.add_argument("--mode", choices=("fast", "hil"), default="fast", help=_MODE_HELP)
     run.add_argument("--json", dest="json_out", help="write the result JSON here")
     run.add_argument("--plot", dest="plot_out", help="write the tracks/errors figure here (PNG)")
     run.add_argument("--log", dest="log_out", help="record the run to this MCAP file")
@@ -166,7 +200,12 @@ def _run(args: argparse.Namespace) -> int:
         elif log_files:
             print(f"  log: {log_files[0]} … {log_files[-1].name} ({len(log_files)} segments)")
     if args.log_out and not log_files:
-        print(f"emulator: {args.log_out}: the run was not recorded (see above)", file=sys.stderr)
+        print(
+            f"emulator: {args.log_out}: the run was not recorded (see above); "
+            f"exit status {EXIT_NOT_RECORDED}",
+            file=sys.stderr,
+        )
+        return EXIT_NOT_RECORDED
     return EXIT_LANDED if result.success else EXIT_NOT_LANDED
 
 

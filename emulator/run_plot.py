@@ -33,8 +33,19 @@ def _heading_frame_errors(
     return along, across, v_along
 
 
+def safe_legend(safe: np.ndarray) -> str:
+    """The time axis's key to the green shading, saying so when it is all or nothing."""
+    text = "green: rover says landing is safe"
+    if len(safe) and safe.all():
+        return f"{text}: the whole run"
+    if not safe.any():
+        return f"{text}: never in this run"
+    return text
+
+
 def _shade_safe(ax: plt.Axes, t: np.ndarray, safe: np.ndarray) -> None:
-    if len(t) < 2 or safe.all():
+    """Green where the rover's flag said landing is safe (all of it when safe the whole run)."""
+    if len(t) < 2:
         return
     ax.fill_between(
         t,
@@ -117,7 +128,7 @@ def plot_run(result: RunResult, trace: RunTrace, out_path: str | Path) -> Path:
     ax_v.set_ylabel("rel. velocity\nalong track [m/s]")
     ax_v.axhline(0, color="grey", lw=0.5)
     ax_m.set_yticks(list(MODE_LEVELS.values()), list(MODE_LEVELS.keys()), fontsize=7)
-    ax_m.set_xlabel("time [s]  (green: rover says landing is safe)")
+    ax_m.set_xlabel(f"time [s]  ({safe_legend(safe)})")
     for ax in (ax_h, ax_e, ax_v, ax_m):
         ax.grid(alpha=0.3)
     ax_e.legend(fontsize=7, ncol=2)

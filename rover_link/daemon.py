@@ -56,6 +56,7 @@ from rover_link.messages import RoverState, UavStatus
 from rover_link.rover_sources import RoverSource, open_rover_source
 from rover_link.systemd_health import LOG_LEVELS, ServiceHealth, configure_logging
 from rover_link.transports.base import Transport, TransportError, transport_class
+from rover_link.version import version_text
 
 log = logging.getLogger("rover_link.daemon")
 
@@ -403,8 +404,11 @@ def control_command(path: str, command: str, uav_ids: Sequence[int]) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="rover-link", description="coopland rover daemon (SPEC §5.2)"
+        prog="rover-link",
+        description="coopland's rover side: the landing-schedule daemon (a systemd service), "
+        "its config check and the operator's engage commands",
     )
+    parser.add_argument("--version", action="version", version=version_text("rover-link"))
     parser.add_argument(
         "--log-level", default="INFO", choices=LOG_LEVELS, help="least severe level logged"
     )

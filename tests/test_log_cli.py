@@ -199,8 +199,12 @@ def test_the_replay_plot_renders_a_full_figure(tmp_path, vision_log):
 def test_an_unwritable_log_folder_is_reported_and_the_run_still_lands(tmp_path, capsys):
     blocker = tmp_path / "a-file"
     blocker.write_text("where the log folder should be")
-    code = _emulator("run", str(VISION), "--log", str(blocker / "logs" / "run.mcap"))
-    assert code == 0
+    out = tmp_path / "result.json"
+    code = _emulator(
+        "run", str(VISION), "--log", str(blocker / "logs" / "run.mcap"), "--json", str(out)
+    )
+    assert code == 2  # not 0: the log asked for is missing (the landing is in the JSON)
+    assert json.loads(out.read_text())["success"] is True
     assert "was not recorded" in capsys.readouterr().err
 
 

@@ -17,13 +17,23 @@ from emulator.scenario_loader import ScenarioError
 
 EXIT_MEASURED, EXIT_BAD_INPUT = 0, 2
 
+_DESCRIPTION = """\
+Measure the performance figures side by side in one run: the SDRE step in
+closed form against scipy's CARE, the red-target detector against OpenCV's
+ArUco on the same frame, one companion cycle, and fast mode's real-time
+factor. --json writes them with the keys README's Performance section lists.
+
+exit status: 0 measured (the figures are reported, not judged), 2 the
+--scenario is refused
+"""
+
 
 def add_parser(sub: Any) -> None:
     """The ``bench`` subcommand of ``python -m emulator``."""
     cmd = sub.add_parser(
         "bench",
         help="performance figures (SDRE, detection vs ArUco, cycle, fast mode), side by side",
-        description=__doc__,
+        description=_DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     cmd.add_argument("--json", dest="json_out", metavar="OUT.json", help="write the figures here")

@@ -33,11 +33,28 @@ if TYPE_CHECKING:
 
 EXIT_COMPLETE, EXIT_INTERRUPTED, EXIT_BAD_INPUT = 0, 1, 2
 
+_DESCRIPTION = """\
+Fly every run of a campaign (a base scenario, a sweep grid, random draws,
+seeds) that has no record yet, then write the per-run rows, the summary
+(summary.json, .csv, .md, with Wilson intervals per sweep cell) and the
+figures under --out. Run it again to resume.
+
+exit status:
+  0  every run has a record (runs that crashed count as failed, not missing)
+  1  interrupted (Ctrl-C or SIGTERM): what was flown is saved; run it again
+  2  the campaign file (or its base scenario) is refused
+"""
+
 
 def add_parser(sub: Any) -> None:
     """The ``campaign`` subcommand of ``python -m emulator``."""
-    cmd = sub.add_parser("campaign", help="run a Monte Carlo campaign (SPEC §5.4) on dask")
-    cmd.add_argument("campaign", help="campaign TOML file (SPEC §5.4)")
+    cmd = sub.add_parser(
+        "campaign",
+        help="run a Monte Carlo campaign on dask (exit 0 complete, 1 interrupted, 2 bad file)",
+        description=_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    cmd.add_argument("campaign", help="campaign TOML file (see campaigns/ and docs/campaigns.md)")
     cmd.add_argument(
         "--workers", type=int, help="LocalCluster worker processes (default: one per CPU)"
     )
