@@ -43,6 +43,7 @@ _MODE_HELP = (
 
 
 DEFAULT_LOG_FRAME_RATE_HZ = 5.0
+CAMPAIGN_EXTRA = frozenset({"dask", "distributed", "pandas", "statsmodels", "tqdm"})
 
 
 def _frame_rate(text: str) -> float | None:
@@ -214,9 +215,19 @@ def main(argv: list[str] | None = None) -> None:
     if args.command == "run":
         raise SystemExit(_run(args))
     if args.command == "campaign":
-        from emulator.campaign.command import main as campaign_main
+        try:
+            from emulator.campaign.command import main as campaign_main
 
-        raise SystemExit(campaign_main(args))
+            raise SystemExit(campaign_main(args))
+        except ModuleNotFoundError as exc:
+            if exc.name not in CAMPAIGN_EXTRA:
+                raise
+            print(
+                f"emulator campaign: {exc.name} is not installed: "
+                "pip install 'coopland[campaign]' (the vehicle install leaves it out)",
+                file=sys.stderr,
+            )
+            raise SystemExit(EXIT_BAD_INPUT) from None
     if args.command == "bench":
         from emulator.bench.command import main as bench_main
 
