@@ -257,14 +257,32 @@ class VehicleHost:
                 await v.camera.stop()
 
 
+_DESCRIPTION = """\
+Emulated PX4s alone, where PX4 SITL would be, for any MAVLink client (a
+MAVSDK script, QGroundControl, MAVProxy, a companion). Like SITL, instance i
+(UAV i+1) streams its API link to 127.0.0.1:14540+i (MAVSDK listens with
+udpin://127.0.0.1:14540) and its ground-station link to 127.0.0.1:14550;
+--api-port and --gcs-port move the bases (--gcs-port 0: no ground-station
+link).
+
+With a scenario the rover drives its path, each UAV starts where the file
+puts it (in the air, armed, in Position mode) with a camera stream on
+loopback TCP for a companion (kind = "emulator-stream"). Without one: one
+vehicle on the ground at the origin (--vehicles N: N of them, 2 m apart).
+Prints one "ready" line per vehicle, runs until SIGINT or SIGTERM.
+
+exit status: 0 stopped by a signal, 2 bad input (scenario or options)
+"""
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "vehicle",
         help="emulated PX4s only, on PX4 SITL's ports, for any MAVLink client",
-        description=__doc__,
+        description=_DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("scenario", nargs="?", help="scenario TOML (SPEC §5.1); none: one on the ground")
+    p.add_argument("scenario", nargs="?", help="scenario TOML; none: one on the ground")
     p.add_argument("--api-port", type=int, default=DEFAULT_API_PORT, help="API base port (14540)")
     p.add_argument(
         "--gcs-port", type=int, default=DEFAULT_GCS_PORT, help="ground station port (14550; 0: off)"
