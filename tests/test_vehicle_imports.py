@@ -20,7 +20,15 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 VEHICLE_PACKAGES = ("companion", "rover_link")
-NOT_ON_A_VEHICLE = ("emulator", "pandas", "dask", "distributed", "statsmodels", "matplotlib")
+NOT_ON_A_VEHICLE = (
+    "emulator",
+    "pandas",
+    "dask",
+    "distributed",
+    "statsmodels",
+    "matplotlib",
+    "skimage",  # the emulator's field photographs: not in a vehicle install
+)
 
 # A fresh interpreter runs the command's own main() (as the console script does), then
 # imports what `run` / `daemon` build at start-up, and prints the top-level modules loaded.
