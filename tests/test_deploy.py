@@ -73,7 +73,7 @@ def staged_root(tmp_path: Path) -> Path:
 @pytest.fixture
 def checkout_copy(tmp_path: Path) -> Path:
     ignore = shutil.ignore_patterns(
-        ".git", ".venv", "build", "*.egg-info", "__pycache__", ".*_cache", "*.pyc"
+        ".git", ".venv*", "build", "*.egg-info", "__pycache__", ".*_cache", "*.pyc"
     )
     copy = tmp_path / "src"
     shutil.copytree(REPO, copy, ignore=ignore)
