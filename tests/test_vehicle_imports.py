@@ -2,7 +2,8 @@
 
 ``companion`` and ``rover_link`` are what a UAV's and the rover's Pi run;
 ``emulator`` (and the campaign and plotting stack it brings: pandas, dask,
-statsmodels, matplotlib) is for laptops and CI. Two checks, because each
+statsmodels, matplotlib, scikit-image; and the optional live view and ULog
+tools) is for laptops and CI. Two checks, because each
 misses what the other sees: every ``import`` statement in the two packages,
 function-level ones included, read from the source; and the services' real
 entry points run in a fresh interpreter, whose loaded modules are listed.
@@ -28,6 +29,8 @@ NOT_ON_A_VEHICLE = (
     "statsmodels",
     "matplotlib",
     "skimage",  # the emulator's field photographs: not in a vehicle install
+    "foxglove",  # the live view's SDK: the `live` extra, off on a vehicle unless installed
+    "pyulog",  # the ground tool's ULog reader: the `ulog` extra
 )
 
 # A fresh interpreter runs the command's own main() (as the console script does), then
