@@ -24,7 +24,15 @@ What we change, each a documented deviation:
      chosen so the horizontal chains close faster than the vertical one, as
      the paper's text and Fig. 7 describe (measurements in README).
   4. every term is capped (``max_term``) so one term cannot drive a gain
-     past what a 0.15 s attitude loop can follow.
+     past what a 0.15 s attitude loop can follow;
+  5. the horizontal weights grow as the UAV comes down, up to (1 +
+     ``final_gain``)× at the pad over the last ``final_height_m``: eq. 42
+     stiffens them only as e_z → 0, which its regularisation (and our shaped
+     height reference) flattens below a metre, so the horizontal error was
+     still closing at touchdown — 0.3 m behind the pad on the paper's turning
+     paths. Measured on the repository's suite (seed 0, ideal): touchdown
+     error p95 0.35 m without it, 0.30 / 0.28 / 0.27 m with 3 / 8 / 15, and
+     at 15 and more the descents start aborting (5–41 aborts on Fig. 9b).
 The descent itself is gated by the glide cone in ``landing_reference``.
 """
 
@@ -54,6 +62,8 @@ class SdreWeights:
     delta_h_m: float = 0.5
     vel_floor: float = 1.0
     max_term: float = 400.0
+    final_gain: float = 8.0
+    final_height_m: float = 1.5
 
     @classmethod
     def paper_literal(cls) -> SdreWeights:
@@ -106,6 +116,9 @@ def q_of_state(x: np.ndarray, w: SdreWeights, height_m: float | None = None) -> 
     cap = w.max_term
     q_x, q_vx = _horizontal_weights(e_x, e_x_dot, e_z, w)
     q_y, q_vy = _horizontal_weights(e_y, e_y_dot, e_z, w)
+    if w.final_gain > 0.0:
+        final = 1.0 + w.final_gain * max(0.0, 1.0 - abs(e_z) / w.final_height_m)
+        q_x, q_vx, q_y, q_vy = q_x * final, q_vx * final, q_y * final, q_vy * final
     horizontal = math.sqrt(0.01 * (e_x * e_x + e_y * e_y) + w.delta_h_m * w.delta_h_m)
     ez_reg = _smooth_abs(e_z, w.delta_z_m)
     q_z = w.scale_z * (1.0 + min(cap, 30.0 * abs(e_z) / horizontal))
