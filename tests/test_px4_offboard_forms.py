@@ -10,14 +10,10 @@ parameters). Frames are checked against the true state in the world frame
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
-from collections.abc import AsyncIterator
 
-import mavsdk
 import numpy as np
 import pytest
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import (
     OffboardAsync,
@@ -27,53 +23,17 @@ from mavsdk.asyncio.plugins.offboard import (
 )
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+from mavsdk_peer import until, vehicle_and_mavsdk
 
 from companion.messages import AttitudeSetpoint
-from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_frames import GeodeticOrigin
 from emulator.px4 import MavResult, Px4Autopilot, modes
-from emulator.px4.mavlink_link import EmulatedPx4
 from emulator.px4.position_control import TrajectorySetpoint
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
 from emulator.scenario import VehicleSpec
 
 pytestmark = pytest.mark.timeout(60)
 NORTH = math.pi / 2
-
-
-def on_the_ground() -> PointMassQuadrotor:
-    return PointMassQuadrotor(
-        VehicleSpec(), QuadrotorState(np.zeros(3), np.zeros(3), yaw_rad=NORTH)
-    )
-
-
-@pytest.fixture(scope="module", autouse=True)
-def quiet_mavsdk_logs():
-    mavsdk.log_subscribe(lambda level, message, file, line: level < mavsdk.LogLevel.WARN)
-    yield
-    mavsdk.log_unsubscribe()
-
-
-@contextlib.asynccontextmanager
-async def vehicle_and_mavsdk(**kwargs) -> AsyncIterator[tuple[EmulatedPx4, object]]:
-    port = free_udp_port()
-    vehicle = EmulatedPx4(1, port, on_the_ground(), **kwargs)
-    drone = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    async with vehicle:
-        try:
-            await drone.add_any_connection(f"udpin://127.0.0.1:{port}")
-            system = await drone.first_autopilot(timeout_s=5.0)
-            assert system is not None
-            yield vehicle, system
-        finally:
-            drone.destroy()
-    assert vehicle.stats.handler_errors == 0
-
-
-async def until(condition, timeout_s: float, what: str) -> None:
-    async with asyncio.timeout(timeout_s):
-        while not condition():
-            await asyncio.sleep(0.02)
 
 
 @pytest.mark.asyncio
@@ -125,7 +85,7 @@ async def test_parameters_list_read_and_set_change_behaviour_and_goto_flies_ther
         ints = {p.name: p.value for p in everything.int_params}
         assert floats["COM_OF_LOSS_T"] == pytest.approx(1.0)
         assert floats["MIS_TAKEOFF_ALT"] == pytest.approx(2.5)
-        assert ints["COM_OBL_RC_ACT"] == 5  # Hold
+        assert ints["COM_OBL_RC_ACT"] == 0  # Position (Hold without an RC), PX4's default
         assert len(floats) + len(ints) == len(list(vehicle.params.px4_values()))
 
         await param.set_param_float("MIS_TAKEOFF_ALT", 4.0)
@@ -175,11 +135,14 @@ def test_velocity_setpoints_are_limited_by_mpc_xy_vel_max_and_z_limits():
         t += 0.05
         ap.step(t, 0.05)
     assert ap.set_mode(modes.OFFBOARD) == MavResult.ACCEPTED
-    for i in range(int(8.0 / 0.005)):
+    fastest = 0.0
+    for i in range(int(10.0 / 0.005)):
         if i % 4 == 0:
             ap.offboard_trajectory(t, TrajectorySetpoint(vx_mps=20.0, vz_mps=-10.0, yaw_rad=0.0))
         t += 0.005
         ap.step(t, 0.005)
+        fastest = max(fastest, float(ap.state.velocity_mps[0]))
     vx, _, vz = ap.state.velocity_mps.tolist()
-    assert vx == pytest.approx(ap.params.mpc_xy_vel_max_mps, abs=0.2)
+    limit = ap.params.mpc_xy_vel_max_mps
+    assert limit - 0.5 < vx and fastest < limit + 0.05  # drag is met by the integrator
     assert vz == pytest.approx(-ap.params.mpc_z_vel_max_dn_mps, abs=0.1)

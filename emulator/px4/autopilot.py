@@ -53,6 +53,7 @@ from emulator.px4 import modes
 from emulator.px4.battery import Battery
 from emulator.px4.commander import MANUAL_MODES, Commander, MavResult, Severity, StatusFn
 from emulator.px4.land_detector import LandDetector, LandedState
+from emulator.px4.mission import MissionItem
 from emulator.px4.modes import Px4Mode
 from emulator.px4.navigator import Navigator
 from emulator.px4.offboard import Offboard, body_rates_from_euler_rates
@@ -314,7 +315,7 @@ class Px4Autopilot:
             return MavResult.DENIED
         if self.mode != modes.HOLD:
             self.commander.switch(modes.HOLD)
-        self.navigator.reposition(x_m, y_m, z_m, yaw_rad)
+        self.navigator.reposition(self.params, x_m, y_m, z_m, yaw_rad)
         return MavResult.ACCEPTED
 
     def terminate(self) -> int:
@@ -332,11 +333,20 @@ class Px4Autopilot:
         """The pilot flips the RC mode switch: PX4 obeys at once (Offboard only with a stream)."""
         return self.commander.rc_switch(mode, self.offboard_ok(t_s))
 
+    def upload_mission(self, items: list[MissionItem]) -> None:
+        """A new mission (world frame); Mission mode may be entered once it has items."""
+        self.navigator.mission.replace(items)
+        self.commander.has_mission = self.navigator.mission.valid
+
     def _enter_mode(self, mode: Px4Mode) -> None:
         """The commander switched: the navigator takes up the new mode from the estimate."""
         self.position_control.reset()
         position, velocity, yaw = self._estimated()
         self.navigator.enter(mode, self.params, position, velocity, yaw)
+        if mode == modes.AUTO_MISSION:
+            px, py, _ = self.airframe.state.position_m.tolist()
+            ground = self._ground(px, py, self.t_s).height_m
+            self.navigator.mission.start(self.params, self.landed, ground)
         if mode == modes.OFFBOARD:
             self.offboard.entered()
 
@@ -403,14 +413,20 @@ class Px4Autopilot:
             return self._idle()
         position, velocity, _ = self._estimated()
         height = math.inf
-        if mode in (modes.AUTO_LAND, modes.AUTO_RTL):
+        if mode in (modes.AUTO_LAND, modes.AUTO_RTL, modes.AUTO_MISSION):
             px, py, pz = self.airframe.state.position_m.tolist()
             height = pz - self._ground(px, py, t_s).height_m  # the distance sensor: truth
-        sp, done = self.navigator.update(mode, self.params, t_s, position, height)
-        if done:  # take-off reached: PX4 holds there
+        sp, then = self.navigator.update(mode, self.params, t_s, position, height)
+        if then == "hold":  # take-off reached: PX4 holds there
             target = (sp.x_m, sp.y_m, sp.z_m, sp.yaw_rad)
             commander.switch(modes.HOLD)
             sp = self.navigator.setpoint.hold_at(*target)
+        elif then == "rtl":
+            commander.switch(modes.AUTO_RTL)
+            sp, _ = self.navigator.update(modes.AUTO_RTL, self.params, t_s, position, height)
+        elif then == "land":
+            commander.switch(modes.AUTO_LAND)
+            sp, _ = self.navigator.update(modes.AUTO_LAND, self.params, t_s, position, height)
         hover = self.airframe.hover_thrust_now()  # PX4's hover-thrust estimate (MPC_USE_HTE)
         roll, pitch, yaw, thrust = self.position_control.update(
             self.params, position, velocity, sp, hover, spec.max_tilt_deg, dt

@@ -39,6 +39,7 @@ class CommandHandlers:
             mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: self.return_to_launch,
             mavlink.MAV_CMD_DO_SET_MODE: self.set_mode,
             mavlink.MAV_CMD_DO_REPOSITION: self.reposition,
+            mavlink.MAV_CMD_MISSION_START: self.mission_start,
             mavlink.MAV_CMD_DO_FLIGHTTERMINATION: self.terminate,
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self.set_message_interval,
             mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self.get_message_interval,
@@ -95,6 +96,14 @@ class CommandHandlers:
         yaw_ned = params[3]
         yaw = math.pi / 2 - yaw_ned if math.isfinite(yaw_ned) else math.nan
         return v.autopilot.reposition(x, y, z, yaw)
+
+    def mission_start(self, params: Params) -> int:
+        """MISSION_START: Mission mode from item param1 (PX4 ignores the last-item param2)."""
+        ap = self.vehicle.autopilot
+        first = int(params[0]) if math.isfinite(params[0]) else 0
+        if ap.navigator.mission.valid:
+            ap.navigator.mission.set_current(first)
+        return ap.set_mode(modes.AUTO_MISSION, t_s=self.vehicle.now())
 
     def terminate(self, params: Params) -> int:
         """DO_FLIGHTTERMINATION (MAVSDK action.terminate): motors off at once, in the air too."""

@@ -45,6 +45,7 @@ from emulator.px4.autopilot import EstimateFn, Px4Autopilot
 from emulator.px4.command_handlers import CommandHandlers
 from emulator.px4.commander import MavResult, Severity
 from emulator.px4.land_detector import LandedState
+from emulator.px4.mavlink_mission import MissionProtocol
 from emulator.px4.mavlink_params import ParamProtocol
 from emulator.px4.modes import Px4Mode
 from emulator.px4.params import Px4Params
@@ -62,6 +63,18 @@ _IGNORE_YAW_RATE = 4
 _IGNORE_THRUST = 64
 _IGNORE_ATTITUDE = 128
 _MAX_CATCHUP_S = 0.25
+_MISSION_MESSAGES = frozenset(
+    (
+        "MISSION_COUNT",
+        "MISSION_ITEM_INT",
+        "MISSION_ITEM",
+        "MISSION_REQUEST_LIST",
+        "MISSION_REQUEST_INT",
+        "MISSION_REQUEST",
+        "MISSION_CLEAR_ALL",
+        "MISSION_SET_CURRENT",
+    )
+)
 
 
 @dataclass
@@ -215,6 +228,9 @@ class EmulatedPx4:
         )
         self.commands = CommandHandlers(self)
         self.params_protocol = ParamProtocol(self.autopilot, self._encoder, self.count_sent)
+        self.mission_protocol = MissionProtocol(
+            self.autopilot, self._encoder, self.origin, local_origin_m, self.count_sent
+        )
         self._parser = self._new_parser()
         self._transport: asyncio.DatagramTransport | None = None
         self._closed: asyncio.Future[None] | None = None
@@ -400,6 +416,7 @@ class EmulatedPx4:
             self._t_s = max(self._t_s, t_s)
             if self._transport is not None:
                 self.streams.send_due(self._t_s)
+                self.mission_protocol.poll()
             return
         behind = t_s - self._t_s
         if behind > _MAX_CATCHUP_S:
@@ -412,6 +429,7 @@ class EmulatedPx4:
             self.autopilot.step(self._t_s, self._dt_s)
         if self._transport is not None:
             self.streams.send_due(self._t_s)
+            self.mission_protocol.poll()
 
     def now(self) -> float:
         """The vehicle's clock now (the injected one, or physics time before start)."""
@@ -483,6 +501,8 @@ class EmulatedPx4:
         elif kind == "PARAM_SET":
             if self._addressed_to_us(message.target_system, message.target_component):
                 self.params_protocol.set(message.param_id, message.param_value, message.param_type)
+        elif kind in _MISSION_MESSAGES:
+            self._on_mission(message, kind)
         elif kind == "HEARTBEAT":
             stats.peer_heartbeats += 1
         elif kind == "PING":
@@ -578,6 +598,25 @@ class EmulatedPx4:
         self._stats.setpoints += 1
         setpoint, yaw_rate = target
         ap.offboard_trajectory(self.now(), setpoint, yaw_rate)
+
+    def _on_mission(self, m: mavlink.MAVLink_message, kind: str) -> None:
+        if not self._addressed_to_us(m.target_system, m.target_component):
+            return
+        to = (m.get_srcSystem(), m.get_srcComponent())
+        mission_type = getattr(m, "mission_type", 0)
+        server = self.mission_protocol
+        if kind == "MISSION_COUNT":
+            server.on_count(m.count, mission_type, to)
+        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            server.on_item(m, kind == "MISSION_ITEM_INT", to)
+        elif kind == "MISSION_REQUEST_LIST":
+            server.on_request_list(mission_type, to)
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            server.on_request(m.seq, mission_type, to)
+        elif kind == "MISSION_CLEAR_ALL":
+            server.on_clear_all(mission_type, to)
+        elif kind == "MISSION_SET_CURRENT":
+            server.on_set_current(m.seq)
 
     def _on_ping(self, m: mavlink.MAVLink_ping_message) -> None:
         if m.target_system == 0 and m.target_component == 0:

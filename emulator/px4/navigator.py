@@ -12,6 +12,7 @@ there too, so an estimate that drifts moves the held point with it):
 * Land descends at ``MPC_Z_VEL_MAX_DN`` above ``MPC_LAND_ALT1``, at
   ``MPC_LAND_SPEED`` below ``MPC_LAND_ALT2`` and gradually in between
   (PX4's ``math::gradual``), holding its horizontal position.
+* Mission: ``emulator.px4.mission``.
 * Return (RTL): climb to the return altitude (``RTL_RETURN_ALT`` above
   home, lowered inside the ``RTL_CONE_ANG`` cone near home), fly home,
   descend to ``RTL_DESCEND_ALT``, wait ``RTL_LAND_DELAY``, land.
@@ -23,6 +24,7 @@ import enum
 import math
 
 from emulator.px4 import modes as px4_modes
+from emulator.px4.mission import Mission
 from emulator.px4.modes import Px4Mode
 from emulator.px4.params import Px4Params
 from emulator.px4.position_control import NAN, TrajectorySetpoint
@@ -56,7 +58,7 @@ def land_speed_mps(params: Px4Params, height_above_ground_m: float) -> float:
         p.mpc_land_alt2_m,
         max(p.mpc_land_alt1_m, p.mpc_land_alt2_m),
         p.mpc_land_speed_mps,
-        max(p.mpc_z_vel_max_dn_mps, p.mpc_land_speed_mps),
+        max(p.mpc_z_v_auto_dn_mps, p.mpc_land_speed_mps),
     )
 
 
@@ -66,6 +68,7 @@ class Navigator:
     def __init__(self, position_m: Vec3, yaw_rad: float, home_m: Vec3) -> None:
         self.setpoint = TrajectorySetpoint().hold_at(*position_m, yaw_rad)
         self.home_m = home_m
+        self.mission = Mission()
         self.rtl_phase = RtlPhase.CLIMB
         self._rtl_alt_m = 0.0
         self._loiter_until_s = 0.0
@@ -101,7 +104,9 @@ class Navigator:
         """Climb straight up from here to the world height ``target_z_m``."""
         self.setpoint.hold_at(position_m[0], position_m[1], target_z_m, yaw_rad)
 
-    def reposition(self, x_m: float, y_m: float, z_m: float, yaw_rad: float) -> None:
+    def reposition(
+        self, params: Px4Params, x_m: float, y_m: float, z_m: float, yaw_rad: float
+    ) -> None:
         """DO_REPOSITION: the held point moves (NaN keeps that coordinate or the yaw)."""
         sp = self.setpoint
         sp.hold_at(
@@ -110,6 +115,7 @@ class Navigator:
             z_m if math.isfinite(z_m) else sp.z_m,
             yaw_rad if math.isfinite(yaw_rad) else sp.yaw_rad,
         )
+        _auto_limits(params, sp)
 
     def _return_altitude(self, params: Px4Params, position_m: Vec3) -> float:
         """PX4's RTL altitude: RTL_RETURN_ALT above home, lowered in the cone, never a descent."""
@@ -131,24 +137,31 @@ class Navigator:
         t_s: float,
         position_m: Vec3,
         height_above_ground_m: float,
-    ) -> tuple[TrajectorySetpoint, bool]:
-        """This step's setpoint for ``mode`` and whether the mode's item is done (Takeoff)."""
+    ) -> tuple[TrajectorySetpoint, str | None]:
+        """This step's setpoint for ``mode``, and the mode PX4 goes on to, if it changes.
+
+        "hold" after a take-off, "rtl" / "land" for a mission's return or land item.
+        """
         sp = self.setpoint
+        if mode == px4_modes.AUTO_MISSION:
+            return sp, self.mission.update(params, t_s, position_m, sp)
         if mode == px4_modes.AUTO_TAKEOFF:
             sp.max_climb_mps = params.mpc_tko_speed_mps
-            return sp, position_m[2] >= sp.z_m - TAKEOFF_ACCEPTANCE_M
+            done = position_m[2] >= sp.z_m - TAKEOFF_ACCEPTANCE_M
+            return sp, "hold" if done else None
         if mode == px4_modes.AUTO_LAND:
             sp.z_m = NAN
             sp.vz_mps = -land_speed_mps(params, height_above_ground_m)
-            return sp, False
+            return sp, None
         if mode == px4_modes.AUTO_RTL:
-            return self._rtl(params, t_s, position_m, height_above_ground_m), False
-        return sp, False
+            return self._rtl(params, t_s, position_m, height_above_ground_m), None
+        return sp, None
 
     def _rtl(
         self, params: Px4Params, t_s: float, position_m: Vec3, height_above_ground_m: float
     ) -> TrajectorySetpoint:
         sp = self.setpoint
+        _auto_limits(params, sp)
         hx, hy, hz = self.home_m
         x, y, z = position_m
         phase = self.rtl_phase
@@ -173,3 +186,10 @@ class Navigator:
             sp.vz_mps = -land_speed_mps(params, height_above_ground_m)
         self.rtl_phase = phase
         return sp
+
+
+def _auto_limits(params: Px4Params, sp: TrajectorySetpoint) -> None:
+    """The auto modes' speeds: MPC_XY_CRUISE, MPC_Z_V_AUTO_UP / _DN."""
+    sp.max_xy_speed_mps = params.mpc_xy_cruise_mps
+    sp.max_climb_mps = params.mpc_z_v_auto_up_mps
+    sp.max_descent_mps = params.mpc_z_v_auto_dn_mps

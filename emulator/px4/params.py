@@ -41,15 +41,17 @@ def _p(px4_name: str, default: Any, doc: str) -> Any:
 class Px4Params:
     """The PX4 parameters this emulation honours, named after the PX4 ones they stand for.
 
-    The position-control gains are PX4's multicopter defaults (MPC_*), which
-    is what Hold/Takeoff/Land fly with on a stock airframe; tilt is further
-    limited by the airframe (VehicleSpec.max_tilt_deg). Frozen: a change is a
+    Defaults are PX4's (v1.15, as the SITL log in shared/data/px4-ulog has
+    them), except COM_OF_LOSS_T (PX4's documented 1 s; that SITL airframe sets
+    5 s). Tilt is further limited by the airframe (VehicleSpec.max_tilt_deg,
+    35° by default). COM_OBL_RC_ACT = 0 (Position) falls back to Hold when no
+    RC is connected, as PX4's failsafe does when a mode cannot run. Frozen: a change is a
     new object (``with_px4``), so a reader never sees half an update.
     """
 
     com_of_loss_t_s: float = _p("COM_OF_LOSS_T", 1.0, "offboard setpoints older than this: lost")
     offboard_loss_action: OffboardLossAction = field(
-        default=OffboardLossAction.HOLD,
+        default=OffboardLossAction.POSITION,
         metadata={PX4_NAME: "COM_OBL_RC_ACT", "doc": "mode after offboard loss"},
     )
     mis_takeoff_alt_m: float = _p("MIS_TAKEOFF_ALT", 2.5, "take-off altitude above home")
@@ -57,10 +59,13 @@ class Px4Params:
     mpc_land_speed_mps: float = _p("MPC_LAND_SPEED", 0.7, "landing descent rate near the ground")
     mpc_land_alt1_m: float = _p("MPC_LAND_ALT1", 10.0, "above this height descend at full rate")
     mpc_land_alt2_m: float = _p("MPC_LAND_ALT2", 5.0, "below this height land at MPC_LAND_SPEED")
-    mpc_z_vel_max_dn_mps: float = _p("MPC_Z_VEL_MAX_DN", 1.0, "maximum descent rate")
+    mpc_z_vel_max_dn_mps: float = _p("MPC_Z_VEL_MAX_DN", 1.5, "maximum descent rate")
     mpc_z_vel_max_up_mps: float = _p("MPC_Z_VEL_MAX_UP", 3.0, "maximum climb rate")
-    mpc_xy_vel_max_mps: float = _p("MPC_XY_VEL_MAX", 5.0, "maximum horizontal speed")
-    mpc_tiltmax_air_deg: float = _p("MPC_TILTMAX_AIR", 35.0, "maximum tilt in flight")
+    mpc_xy_vel_max_mps: float = _p("MPC_XY_VEL_MAX", 12.0, "maximum horizontal speed")
+    mpc_xy_cruise_mps: float = _p("MPC_XY_CRUISE", 5.0, "horizontal speed of the auto modes")
+    mpc_z_v_auto_up_mps: float = _p("MPC_Z_V_AUTO_UP", 3.0, "climb rate of the auto modes")
+    mpc_z_v_auto_dn_mps: float = _p("MPC_Z_V_AUTO_DN", 1.5, "descent rate of the auto modes")
+    mpc_tiltmax_air_deg: float = _p("MPC_TILTMAX_AIR", 45.0, "maximum tilt in flight")
     mpc_xy_p: float = _p("MPC_XY_P", 0.95, "horizontal position gain, 1/s")
     mpc_xy_vel_p_acc: float = _p("MPC_XY_VEL_P_ACC", 1.8, "horizontal velocity P, 1/s")
     mpc_xy_vel_i_acc: float = _p("MPC_XY_VEL_I_ACC", 0.4, "horizontal velocity I, 1/s²")
@@ -68,11 +73,11 @@ class Px4Params:
     mpc_z_vel_p_acc: float = _p("MPC_Z_VEL_P_ACC", 4.0, "vertical velocity P, 1/s")
     mpc_z_vel_i_acc: float = _p("MPC_Z_VEL_I_ACC", 2.0, "vertical velocity I, 1/s²")
     hold_brake_accel_mps2: float = _p("MPC_ACC_HOR", 3.0, "braking deceleration into Hold")
-    land_detect_s: float = _p("LNDMC_TRIG_TIME", 0.5, "ground contact this long: landed")
+    land_detect_s: float = _p("LNDMC_TRIG_TIME", 1.0, "ground contact this long: landed")
     com_disarm_land_s: float = _p("COM_DISARM_LAND", 2.0, "disarm this long after landing")
     com_disarm_prflt_s: float = _p("COM_DISARM_PRFLT", 10.0, "disarm if armed and not flown")
-    rtl_return_alt_m: float = _p("RTL_RETURN_ALT", 60.0, "RTL climbs to this above home")
-    rtl_descend_alt_m: float = _p("RTL_DESCEND_ALT", 30.0, "RTL descends to this above home")
+    rtl_return_alt_m: float = _p("RTL_RETURN_ALT", 30.0, "RTL climbs to this above home")
+    rtl_descend_alt_m: float = _p("RTL_DESCEND_ALT", 10.0, "RTL descends to this above home")
     rtl_land_delay_s: float = _p("RTL_LAND_DELAY", 0.0, "hover over home before landing")
     rtl_cone_ang_deg: float = _p("RTL_CONE_ANG", 45.0, "half angle of the return-altitude cone")
     nav_acc_rad_m: float = _p("NAV_ACC_RAD", 2.0, "horizontal acceptance radius of a waypoint")

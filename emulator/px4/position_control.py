@@ -32,8 +32,10 @@ _VERTICAL_INTEGRAL_LIMIT_MPS2 = GRAVITY_MPS2
 class TrajectorySetpoint:
     """PX4's trajectory_setpoint in the world frame (ENU): NaN = not controlled.
 
-    ``max_climb_mps`` further limits the climb rate (take-off climbs at
-    MPC_TKO_SPEED); ``yaw_rad`` is the heading to hold (world, from east).
+    ``max_climb_mps`` / ``max_descent_mps`` / ``max_xy_speed_mps`` further
+    limit the velocity setpoint (take-off climbs at MPC_TKO_SPEED, the auto
+    modes cruise at MPC_XY_CRUISE); ``yaw_rad`` is the heading to hold (world,
+    from east).
     """
 
     x_m: float = NAN
@@ -47,6 +49,8 @@ class TrajectorySetpoint:
     az_mps2: float = NAN
     yaw_rad: float = 0.0
     max_climb_mps: float = math.inf
+    max_descent_mps: float = math.inf
+    max_xy_speed_mps: float = math.inf
 
     def hold_at(self, x_m: float, y_m: float, z_m: float, yaw_rad: float) -> TrajectorySetpoint:
         """Position hold at a point (velocity and acceleration free), in place; returns self."""
@@ -54,7 +58,7 @@ class TrajectorySetpoint:
         self.vx_mps = self.vy_mps = self.vz_mps = NAN
         self.ax_mps2 = self.ay_mps2 = self.az_mps2 = NAN
         self.yaw_rad = yaw_rad
-        self.max_climb_mps = math.inf
+        self.max_climb_mps = self.max_descent_mps = self.max_xy_speed_mps = math.inf
         return self
 
 
@@ -92,12 +96,14 @@ class PositionControl:
         vx_sp = _finite_or_zero(p.mpc_xy_p * (sp.x_m - px)) + _finite_or_zero(sp.vx_mps)
         vy_sp = _finite_or_zero(p.mpc_xy_p * (sp.y_m - py)) + _finite_or_zero(sp.vy_mps)
         speed = math.hypot(vx_sp, vy_sp)
-        if speed > p.mpc_xy_vel_max_mps:
-            scale = p.mpc_xy_vel_max_mps / speed
+        xy_max = min(p.mpc_xy_vel_max_mps, sp.max_xy_speed_mps)
+        if speed > xy_max:
+            scale = xy_max / speed
             vx_sp, vy_sp = vx_sp * scale, vy_sp * scale
         vz_sp = _finite_or_zero(p.mpc_z_p * (sp.z_m - pz)) + _finite_or_zero(sp.vz_mps)
         up = min(p.mpc_z_vel_max_up_mps, sp.max_climb_mps)
-        vz_sp = max(-p.mpc_z_vel_max_dn_mps, min(up, vz_sp))
+        down = min(p.mpc_z_vel_max_dn_mps, sp.max_descent_mps)
+        vz_sp = max(-down, min(up, vz_sp))
         horizontal_velocity = sp.x_m == sp.x_m or sp.vx_mps == sp.vx_mps
         vertical_velocity = sp.z_m == sp.z_m or sp.vz_mps == sp.vz_mps
 
@@ -108,18 +114,21 @@ class PositionControl:
         tilt_max_deg = min(p.mpc_tiltmax_air_deg, max_tilt_deg)
         xy_limit = GRAVITY_MPS2 * math.tan(math.radians(tilt_max_deg))
         ax = ay = az = 0.0
-        if horizontal_velocity:
-            ex, ey = vx_sp - vx, vy_sp - vy
-            i = p.mpc_xy_vel_i_acc * dt
-            self._ix = max(-xy_limit, min(xy_limit, self._ix + i * ex))
-            self._iy = max(-xy_limit, min(xy_limit, self._iy + i * ey))
-            ax = p.mpc_xy_vel_p_acc * ex + self._ix
-            ay = p.mpc_xy_vel_p_acc * ey + self._iy
         if vertical_velocity:
             ez = vz_sp - vz
             limit = _VERTICAL_INTEGRAL_LIMIT_MPS2
             self._iz = max(-limit, min(limit, self._iz + p.mpc_z_vel_i_acc * dt * ez))
             az = p.mpc_z_vel_p_acc * ez + self._iz
+        if horizontal_velocity:
+            ex, ey = vx_sp - vx, vy_sp - vy
+            px_acc, py_acc = p.mpc_xy_vel_p_acc * ex, p.mpc_xy_vel_p_acc * ey
+            # Anti-reset windup: while the tilt limit cuts the demand, the integrator waits.
+            capacity = max(az + GRAVITY_MPS2, 0.1 * GRAVITY_MPS2) * (xy_limit / GRAVITY_MPS2)
+            if math.hypot(px_acc + self._ix, py_acc + self._iy) < capacity:
+                i = p.mpc_xy_vel_i_acc * dt
+                self._ix = max(-xy_limit, min(xy_limit, self._ix + i * ex))
+                self._iy = max(-xy_limit, min(xy_limit, self._iy + i * ey))
+            ax, ay = px_acc + self._ix, py_acc + self._iy
         ax += _finite_or_zero(sp.ax_mps2)
         ay += _finite_or_zero(sp.ay_mps2)
         az += _finite_or_zero(sp.az_mps2)
