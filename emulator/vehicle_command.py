@@ -111,7 +111,11 @@ class VehicleHost:
                 np.array([GROUND_SPACING_M * index, 0.0, 0.0]), np.zeros(3), yaw_rad=math.pi / 2
             )
             airframe = PointMassQuadrotor(VehicleSpec(), state)
-            kwargs: dict = {"surface": flat_ground}
+            # PX4's local frame starts where its estimator started: each vehicle's own spot.
+            kwargs: dict = {
+                "surface": flat_ground,
+                "local_origin_m": (GROUND_SPACING_M * index, 0.0, 0.0),
+            }
         else:
             from emulator.fast_runner import start_state
 

@@ -111,6 +111,9 @@ def test_offboard_needs_a_stream_and_offboard_loss_runs_com_obl_rc_act():
         sim = Sim(ap)
         assert ap.set_mode(modes.OFFBOARD) == MavResult.DENIED
         hover = AttitudeSetpoint(0.0, 0.0, 0.0, 0.0, 0.0, HOVER)
+        ap.offboard_attitude(sim.t_s, hover)
+        sim.run(0.6)  # PX4 checks the last setpoint's age against COM_OF_LOSS_T
+        assert ap.set_mode(modes.OFFBOARD) == MavResult.DENIED
         sim.run(0.1, stream=hover)
         ap.refuse_offboard = True
         assert ap.set_mode(modes.OFFBOARD) == MavResult.DENIED
@@ -164,8 +167,9 @@ def test_takeoff_holds_at_mis_takeoff_alt_and_land_touches_down_and_disarms():
     assert ap.arm() == MavResult.ACCEPTED
     assert ap.takeoff() == MavResult.ACCEPTED and ap.mode == modes.AUTO_TAKEOFF
     climb = sim.run_until(lambda: ap.mode == modes.HOLD, timeout_s=10.0)
-    assert 2.0 < climb < 4.0  # 3 m at MPC_TKO_SPEED 1.5 m/s
-    sim.run(2.0)
+    # COM_SPOOLUP_TIME 1 s + MPC_TKO_RAMP_T 3 s, then MPC_TKO_SPEED up to NAV_MC_ALT_RAD below
+    assert 4.5 < climb < 6.5
+    sim.run(3.0)
     assert float(ap.state.position_m[2]) == pytest.approx(3.0, abs=0.1)
     assert ap.land() == MavResult.ACCEPTED
     sim.run_until(lambda: ap.landed, timeout_s=10.0)

@@ -96,8 +96,8 @@ async def test_parameters_list_read_and_set_change_behaviour_and_goto_flies_ther
 
         await action.arm()
         await action.takeoff()
-        await until(lambda: vehicle.mode == modes.HOLD, 8.0, "take-off")
-        assert vehicle.state.position_m[2] == pytest.approx(4.0, abs=0.15)
+        await until(lambda: vehicle.mode == modes.HOLD, 10.0, "take-off")
+        await until(lambda: vehicle.state.position_m[2] > 3.8, 3.0, "MIS_TAKEOFF_ALT")
 
         # goto_location: 20 m north, 6 m above home, facing east (AMSL altitude, yaw in degrees).
         origin = GeodeticOrigin()

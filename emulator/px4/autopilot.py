@@ -134,6 +134,7 @@ class Px4Autopilot:
         self._last_dt = 0.0
         self._estimate_step = -1
         self._estimate: VehicleTelemetry | None = None
+        self._pending_reposition: tuple[float, float, float, float] | None = None
         if estimate is not None:  # PX4 holds where it believes it is
             position, _, yaw = self._estimated()
             self.navigator.setpoint.hold_at(*position, yaw)
@@ -297,7 +298,8 @@ class Px4Autopilot:
             ground = self._ground(*self.airframe.state.position_m[:2].tolist(), self.t_s)
             world_z_m = ground.height_m + rel + (pz - float(self.airframe.state.position_m[2]))
         self.commander.switch(modes.AUTO_TAKEOFF)
-        self.navigator.takeoff((px, py, pz), yaw, world_z_m)
+        from_ground = self.t_s if self.landed else None
+        self.navigator.takeoff((px, py, pz), yaw, world_z_m, from_ground)
         return MavResult.ACCEPTED
 
     def land(self) -> int:
@@ -310,9 +312,26 @@ class Px4Autopilot:
         return self.set_mode(modes.AUTO_RTL)
 
     def reposition(self, x_m: float, y_m: float, z_m: float, yaw_rad: float = math.nan) -> int:
-        """DO_REPOSITION (MAVSDK goto_location): Hold at a new point, world frame; NaN keeps."""
-        if not self.armed or self.landed:
+        """DO_REPOSITION (MAVSDK goto_location): Hold at a new point, world frame; NaN keeps.
+
+        During a take-off PX4 finishes the climb first and then goes there; from
+        the ground (armed) it takes off to the point's altitude first.
+        """
+        if not self.armed:
             return MavResult.DENIED
+        if self.mode == modes.AUTO_TAKEOFF:
+            self._pending_reposition = (x_m, y_m, z_m, yaw_rad)
+            return MavResult.ACCEPTED
+        if self.landed:
+            # A point above a landed vehicle makes PX4's position controller take off
+            # (its TakeoffHandling: spool-up, ramp), then it flies there.
+            up = z_m if math.isfinite(z_m) else math.nan
+            altitude = None if up != up else max(0.0, up - self._estimated()[0][2])
+            if altitude is not None and altitude < 0.5:
+                return MavResult.DENIED
+            self.takeoff(altitude)
+            self._pending_reposition = (x_m, y_m, z_m, yaw_rad)
+            return MavResult.ACCEPTED
         if self.mode != modes.HOLD:
             self.commander.switch(modes.HOLD)
         self.navigator.reposition(self.params, x_m, y_m, z_m, yaw_rad)
@@ -411,16 +430,19 @@ class Px4Autopilot:
                 return self._fly_trajectory(t_s, dt, self.offboard.trajectory)
         if self.land_detector.landed and mode in _IDLE_MODES:
             return self._idle()
-        position, velocity, _ = self._estimated()
+        position, velocity, heading = self._estimated()
         height = math.inf
         if mode in (modes.AUTO_LAND, modes.AUTO_RTL, modes.AUTO_MISSION):
             px, py, pz = self.airframe.state.position_m.tolist()
             height = pz - self._ground(px, py, t_s).height_m  # the distance sensor: truth
         sp, then = self.navigator.update(mode, self.params, t_s, position, height)
-        if then == "hold":  # take-off reached: PX4 holds there
+        if then == "hold":  # take-off reached: PX4 holds there (or goes where it was sent)
             target = (sp.x_m, sp.y_m, sp.z_m, sp.yaw_rad)
             commander.switch(modes.HOLD)
             sp = self.navigator.setpoint.hold_at(*target)
+            if self._pending_reposition is not None:
+                self.navigator.reposition(self.params, *self._pending_reposition)
+                self._pending_reposition = None
         elif then == "rtl":
             commander.switch(modes.AUTO_RTL)
             sp, _ = self.navigator.update(modes.AUTO_RTL, self.params, t_s, position, height)
@@ -428,14 +450,17 @@ class Px4Autopilot:
             commander.switch(modes.AUTO_LAND)
             sp, _ = self.navigator.update(modes.AUTO_LAND, self.params, t_s, position, height)
         hover = self.airframe.hover_thrust_now()  # PX4's hover-thrust estimate (MPC_USE_HTE)
+        if self.land_detector.landed:
+            self.position_control.reset()  # PX4 does not integrate while it sits on the ground
         roll, pitch, yaw, thrust = self.position_control.update(
-            self.params, position, velocity, sp, hover, spec.max_tilt_deg, dt
+            self.params, position, velocity, sp, hover, spec.max_tilt_deg, dt, heading
         )
         return AttitudeSetpoint(t_s, roll, pitch, yaw, 0.0, thrust)
 
     def _fly_trajectory(self, t_s: float, dt: float, sp: TrajectorySetpoint) -> AttitudeSetpoint:
         """Offboard position/velocity/acceleration through PX4's position controller."""
-        position, velocity, yaw = self._estimated()
+        position, velocity, heading = self._estimated()
+        yaw = heading
         rate = self.offboard.yaw_rate_radps
         if sp.yaw_rad != sp.yaw_rad:
             sp.yaw_rad = yaw
@@ -444,7 +469,7 @@ class Px4Autopilot:
         spec = self.airframe.spec
         hover = self.airframe.hover_thrust_now()
         roll, pitch, yaw_sp, thrust = self.position_control.update(
-            self.params, position, velocity, sp, hover, spec.max_tilt_deg, dt
+            self.params, position, velocity, sp, hover, spec.max_tilt_deg, dt, heading
         )
         return AttitudeSetpoint(t_s, roll, pitch, yaw_sp, 0.0 if rate != rate else rate, thrust)
 

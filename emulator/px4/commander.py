@@ -3,8 +3,8 @@
 Who may switch the mode, and when PX4 says no:
 
 * a companion or ground station (DO_SET_MODE, NAV_TAKEOFF, NAV_LAND,
-  NAV_RETURN_TO_LAUNCH): Offboard only while a setpoint stream is alive
-  (two setpoints, < 0.5 s apart, the last fresh) and not refused by fault
+  NAV_RETURN_TO_LAUNCH): Offboard only while a setpoint is younger than
+  COM_OF_LOSS_T (PX4 checks the last one's age) and not refused by fault
   injection; the manual modes (Position, Altitude, Manual, Stabilized,
   Acro) only with an RC transmitter connected, as PX4 requires manual
   control for them; Mission only with a mission; the rest always.
@@ -50,9 +50,6 @@ class Severity(enum.IntEnum):
 
 MANUAL_MODES = (modes.POSCTL, modes.ALTCTL, modes.MANUAL, modes.STABILIZED, modes.ACRO)
 """Modes flown from the sticks: PX4 needs manual control (an RC or a joystick) for them."""
-
-OFFBOARD_MIN_RATE_HZ = 2.0
-"""PX4 wants offboard setpoints faster than 2 Hz (docs.px4.io, Offboard mode)."""
 
 LOSS_ACTION_MODE: dict[OffboardLossAction, Px4Mode | None] = {
     OffboardLossAction.POSITION: modes.POSCTL,

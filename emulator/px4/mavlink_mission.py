@@ -206,4 +206,3 @@ class MissionProtocol:
         mission = self.autopilot.navigator.mission
         if mission.reached or mission.current != self._last_current:
             self.send_current()
-

@@ -6,7 +6,13 @@ there too, so an estimate that drifts moves the held point with it):
 
 * Takeoff climbs straight up at ``MPC_TKO_SPEED`` to ``MIS_TAKEOFF_ALT``
   above the ground (or the altitude the command gives) and reports done
-  within 0.1 m, where PX4 goes on to Hold at that altitude.
+  within ``NAV_MC_ALT_RAD`` (0.8 m) of it, where PX4 goes on to Hold at
+  that altitude (the SITL log: Hold from 1.74 m of a 2.5 m take-off). From the ground
+  it first spools up (``COM_SPOOLUP_TIME``, motors idle) and then ramps the
+  climb-rate setpoint over ``MPC_TKO_RAMP_T`` from the rate that asks for
+  no thrust (−g / MPC_Z_VEL_P_ACC) up to MPC_TKO_SPEED, as PX4's
+  TakeoffHandling does, so the thrust rises smoothly and it lifts off part
+  way through the ramp.
 * Hold (AUTO_LOITER) and Position with centred sticks brake to a stop at
   ``MPC_ACC_HOR`` and hold that point; DO_REPOSITION moves the held point.
 * Land descends at ``MPC_Z_VEL_MAX_DN`` above ``MPC_LAND_ALT1``, at
@@ -28,9 +34,9 @@ from emulator.px4.mission import Mission
 from emulator.px4.modes import Px4Mode
 from emulator.px4.params import Px4Params
 from emulator.px4.position_control import NAN, TrajectorySetpoint
+from emulator.quadrotor import GRAVITY_MPS2
 
 Vec3 = tuple[float, float, float]
-TAKEOFF_ACCEPTANCE_M = 0.1
 
 
 class RtlPhase(enum.Enum):
@@ -69,6 +75,7 @@ class Navigator:
         self.setpoint = TrajectorySetpoint().hold_at(*position_m, yaw_rad)
         self.home_m = home_m
         self.mission = Mission()
+        self._takeoff_ramp_from_s: float | None = None
         self.rtl_phase = RtlPhase.CLIMB
         self._rtl_alt_m = 0.0
         self._loiter_until_s = 0.0
@@ -100,9 +107,17 @@ class Navigator:
         else:
             self.setpoint.hold_at(*position_m, yaw_rad)
 
-    def takeoff(self, position_m: Vec3, yaw_rad: float, target_z_m: float) -> None:
-        """Climb straight up from here to the world height ``target_z_m``."""
+    def takeoff(
+        self,
+        position_m: Vec3,
+        yaw_rad: float,
+        target_z_m: float,
+        from_ground_at_s: float | None = None,
+    ) -> None:
+        """Climb straight up to world height ``target_z_m`` (spool-up + ramp from the ground)."""
         self.setpoint.hold_at(position_m[0], position_m[1], target_z_m, yaw_rad)
+        self._takeoff_ramp_from_s = from_ground_at_s
+        self._takeoff_z_m = target_z_m
 
     def reposition(
         self, params: Px4Params, x_m: float, y_m: float, z_m: float, yaw_rad: float
@@ -116,6 +131,18 @@ class Navigator:
             yaw_rad if math.isfinite(yaw_rad) else sp.yaw_rad,
         )
         _auto_limits(params, sp)
+
+    @staticmethod
+    def _takeoff_ramp(params: Px4Params, elapsed_s: float) -> float | None:
+        """The climb-rate setpoint during spool-up and ramp, or None once the ramp is over."""
+        p = params
+        start = -GRAVITY_MPS2 / max(p.mpc_z_vel_p_acc, 1e-3)  # asks for no thrust at rest
+        if elapsed_s < p.com_spoolup_time_s:
+            return start
+        into = elapsed_s - p.com_spoolup_time_s
+        if into >= p.mpc_tko_ramp_t_s:
+            return None
+        return start + (p.mpc_tko_speed_mps - start) * into / p.mpc_tko_ramp_t_s
 
     def _return_altitude(self, params: Px4Params, position_m: Vec3) -> float:
         """PX4's RTL altitude: RTL_RETURN_ALT above home, lowered in the cone, never a descent."""
@@ -147,7 +174,14 @@ class Navigator:
             return sp, self.mission.update(params, t_s, position_m, sp)
         if mode == px4_modes.AUTO_TAKEOFF:
             sp.max_climb_mps = params.mpc_tko_speed_mps
-            done = position_m[2] >= sp.z_m - TAKEOFF_ACCEPTANCE_M
+            if self._takeoff_ramp_from_s is not None:
+                ramp = self._takeoff_ramp(params, t_s - self._takeoff_ramp_from_s)
+                if ramp is not None:
+                    sp.z_m, sp.vz_mps = NAN, ramp
+                    return sp, None
+                self._takeoff_ramp_from_s = None
+                sp.z_m, sp.vz_mps = self._takeoff_z_m, NAN
+            done = position_m[2] >= sp.z_m - params.nav_mc_alt_rad_m
             return sp, "hold" if done else None
         if mode == px4_modes.AUTO_LAND:
             sp.z_m = NAN

@@ -1,8 +1,8 @@
 """PX4's offboard input (FlightTaskOffboard + the attitude/rate setpoint path), one vehicle.
 
-Holds the companion's latest setpoint and the times of the last two, from
-which PX4 decides whether an offboard *stream* exists (Offboard may be
-entered, and stays, only while one does). Forms taken so far: an attitude
+Holds the companion's latest setpoint and when it came, from which PX4
+decides whether offboard control is present (Offboard may be entered, and
+stays, only while the last setpoint is younger than COM_OF_LOSS_T). Forms taken so far: an attitude
 + thrust (SET_ATTITUDE_TARGET with rates ignored, MAVSDK's
 ``set_attitude``; in process ``Px4Autopilot.offboard_attitude``) flown
 straight by the attitude loop, and body rates + thrust (MAVSDK's
@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 
 from companion.messages import AttitudeSetpoint
-from emulator.px4.commander import OFFBOARD_MIN_RATE_HZ
 from emulator.px4.params import Px4Params
 from emulator.px4.position_control import TrajectorySetpoint
 from emulator.quadrotor import wrap_angle
@@ -50,7 +49,6 @@ class Offboard:
     """The offboard setpoint of one vehicle and the stream it arrives in."""
 
     __slots__ = (
-        "_previous_t_s",
         "_rate_attitude",
         "attitude",
         "last_t_s",
@@ -62,7 +60,6 @@ class Offboard:
 
     def __init__(self) -> None:
         self.last_t_s = -math.inf
-        self._previous_t_s = -math.inf
         self.attitude: AttitudeSetpoint | None = None
         self.rates: Vec3 | None = None
         self.thrust = 0.0
@@ -75,7 +72,7 @@ class Offboard:
         return self.attitude is not None or self.rates is not None or self.trajectory is not None
 
     def _arrived(self, t_s: float) -> None:
-        self._previous_t_s, self.last_t_s = self.last_t_s, t_s
+        self.last_t_s = t_s
 
     def set_attitude(self, t_s: float, setpoint: AttitudeSetpoint) -> None:
         """An attitude + thrust setpoint (thrust clamped to 0..1 by the airframe)."""
@@ -106,10 +103,13 @@ class Offboard:
         self.yaw_rate_radps = yaw_rate_radps
 
     def stream_ok(self, now_s: float, params: Px4Params) -> bool:
-        """PX4's offboard availability: the last two setpoints < 1/2 Hz apart, the last fresh."""
-        max_gap = 1.0 / OFFBOARD_MIN_RATE_HZ
-        fresh = now_s - self.last_t_s <= min(max_gap, params.com_of_loss_t_s)
-        return fresh and self.last_t_s - self._previous_t_s <= max_gap
+        """PX4's offboard availability: a setpoint younger than COM_OF_LOSS_T.
+
+        That is what PX4's commander checks (offboard_control_mode's timestamp),
+        so MAVSDK's ``set_*`` then ``start()`` at once is accepted; the docs'
+        "more than 2 Hz" is what keeps it younger than that afterwards.
+        """
+        return now_s - self.last_t_s <= params.com_of_loss_t_s
 
     def entered(self) -> None:
         """Offboard was (re-)entered: body rates integrate from the attitude held now."""

@@ -56,6 +56,8 @@ class Px4Params:
     )
     mis_takeoff_alt_m: float = _p("MIS_TAKEOFF_ALT", 2.5, "take-off altitude above home")
     mpc_tko_speed_mps: float = _p("MPC_TKO_SPEED", 1.5, "take-off climb rate")
+    mpc_tko_ramp_t_s: float = _p("MPC_TKO_RAMP_T", 3.0, "take-off thrust ramp")
+    com_spoolup_time_s: float = _p("COM_SPOOLUP_TIME", 1.0, "motor spool-up before take-off")
     mpc_land_speed_mps: float = _p("MPC_LAND_SPEED", 0.7, "landing descent rate near the ground")
     mpc_land_alt1_m: float = _p("MPC_LAND_ALT1", 10.0, "above this height descend at full rate")
     mpc_land_alt2_m: float = _p("MPC_LAND_ALT2", 5.0, "below this height land at MPC_LAND_SPEED")
@@ -69,6 +71,9 @@ class Px4Params:
     mpc_xy_p: float = _p("MPC_XY_P", 0.95, "horizontal position gain, 1/s")
     mpc_xy_vel_p_acc: float = _p("MPC_XY_VEL_P_ACC", 1.8, "horizontal velocity P, 1/s")
     mpc_xy_vel_i_acc: float = _p("MPC_XY_VEL_I_ACC", 0.4, "horizontal velocity I, 1/s²")
+    mpc_xy_vel_d_acc: float = _p(
+        "MPC_XY_VEL_D_ACC", 0.2, "horizontal velocity D (on the acceleration)"
+    )
     mpc_z_p: float = _p("MPC_Z_P", 1.0, "vertical position gain, 1/s")
     mpc_z_vel_p_acc: float = _p("MPC_Z_VEL_P_ACC", 4.0, "vertical velocity P, 1/s")
     mpc_z_vel_i_acc: float = _p("MPC_Z_VEL_I_ACC", 2.0, "vertical velocity I, 1/s²")

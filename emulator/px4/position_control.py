@@ -3,7 +3,7 @@
 The cascade is PX4's ``PositionControl``: position error → velocity
 setpoint (P, ``MPC_XY_P`` / ``MPC_Z_P``, plus any feed-forward velocity,
 limited by ``MPC_XY_VEL_MAX`` and ``MPC_Z_VEL_MAX_UP/DN``) → acceleration
-(PI on the velocity error, ``MPC_*_VEL_P_ACC`` / ``_I_ACC``, plus any
+(PID on the velocity error, ``MPC_*_VEL_P_ACC`` / ``_I_ACC`` / ``_D_ACC``, plus any
 feed-forward acceleration) → thrust vector, tilt-limited by
 ``MPC_TILTMAX_AIR`` → roll, pitch and collective thrust through the hover
 thrust. A setpoint component that is NaN is not controlled, as in PX4's
@@ -69,7 +69,7 @@ def _finite_or_zero(value: float) -> float:
 class PositionControl:
     """One vehicle's position controller: keeps the velocity integrator between steps."""
 
-    __slots__ = ("_ix", "_iy", "_iz")
+    __slots__ = ("_ix", "_iy", "_iz", "_last_vx", "_last_vy")
 
     def __init__(self) -> None:
         self.reset()
@@ -77,6 +77,7 @@ class PositionControl:
     def reset(self) -> None:
         """Clear the integrator (PX4 does on a mode change and on landing)."""
         self._ix = self._iy = self._iz = 0.0
+        self._last_vx = self._last_vy = NAN
 
     def update(
         self,
@@ -87,8 +88,15 @@ class PositionControl:
         hover_thrust: float,
         max_tilt_deg: float,
         dt: float,
+        heading_rad: float | None = None,
     ) -> tuple[float, float, float, float]:
-        """(roll, pitch, yaw, thrust) in FLU for the attitude loop, from the estimated state."""
+        """(roll, pitch, yaw, thrust) in FLU for the attitude loop, from the estimated state.
+
+        ``heading_rad`` is the vehicle's heading now: roll and pitch tilt the
+        thrust the right way from *it* while the yaw still turns to the
+        setpoint's, as PX4's attitude controller puts the thrust direction
+        before the yaw (None: the setpoint's yaw).
+        """
         p = params
         px, py, pz = position_m
         vx, vy, vz = velocity_mps
@@ -129,25 +137,40 @@ class PositionControl:
                 self._ix = max(-xy_limit, min(xy_limit, self._ix + i * ex))
                 self._iy = max(-xy_limit, min(xy_limit, self._iy + i * ey))
             ax, ay = px_acc + self._ix, py_acc + self._iy
+            if self._last_vx == self._last_vx and dt > 0.0:  # D on the measured acceleration
+                d = p.mpc_xy_vel_d_acc / dt
+                ax -= d * (vx - self._last_vx)
+                ay -= d * (vy - self._last_vy)
+            self._last_vx, self._last_vy = vx, vy
         ax += _finite_or_zero(sp.ax_mps2)
         ay += _finite_or_zero(sp.ay_mps2)
         az += _finite_or_zero(sp.az_mps2)
-        return attitude_from_acceleration(ax, ay, az, sp.yaw_rad, hover_thrust, tilt_max_deg)
+        return attitude_from_acceleration(
+            ax, ay, az, sp.yaw_rad, hover_thrust, tilt_max_deg, heading_rad
+        )
 
 
 def attitude_from_acceleration(
-    ax: float, ay: float, az: float, yaw_rad: float, hover_thrust: float, tilt_max_deg: float
+    ax: float,
+    ay: float,
+    az: float,
+    yaw_rad: float,
+    hover_thrust: float,
+    tilt_max_deg: float,
+    heading_rad: float | None = None,
 ) -> tuple[float, float, float, float]:
     """PX4's ``_accelerationControl``: the thrust vector for an acceleration, tilt-limited.
 
-    Returns FLU (roll, pitch, yaw, normalised thrust) with thrust = |f| / g × hover.
+    Returns FLU (roll, pitch, yaw, normalised thrust) with thrust = |f| / g × hover;
+    roll and pitch are about ``heading_rad`` (default ``yaw_rad``).
     """
     fx, fy, fz = ax, ay, max(az + GRAVITY_MPS2, 0.1 * GRAVITY_MPS2)
     horizontal = math.hypot(fx, fy)
     limit = fz * math.tan(math.radians(tilt_max_deg))
     if horizontal > limit:
         fx, fy = fx * limit / horizontal, fy * limit / horizontal
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    frame = yaw_rad if heading_rad is None else heading_rad
+    c, s = math.cos(frame), math.sin(frame)
     forward = c * fx + s * fy
     left = -s * fx + c * fy
     pitch = math.atan2(forward, fz)
