@@ -314,8 +314,9 @@ async def test_takeoff_climbs_then_holds_and_land_descends_and_disarms():
         await gs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         ack = await gs.command(mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7))
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-        await gs.next("EXTENDED_SYS_STATE", lambda m: m.landed_state == 3)  # TAKEOFF
         await gs.next("HEARTBEAT", lambda m: mode_name(m) == "TAKEOFF", timeout=2.0)
+        # ON_GROUND through spool-up and ramp, as PX4's land detector; TAKEOFF once off.
+        await gs.next("EXTENDED_SYS_STATE", lambda m: m.landed_state == 3, timeout=8.0)
         await gs.next("HEARTBEAT", lambda m: mode_name(m) == "LOITER", timeout=8.0)
         await gs.next("EXTENDED_SYS_STATE", lambda m: m.landed_state == 2)  # IN_AIR
         await asyncio.sleep(1.5)  # Hold from NAV_MC_ALT_RAD below, then up to the altitude
