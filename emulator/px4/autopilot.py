@@ -164,7 +164,7 @@ class Px4Autopilot:
             return LandedState.ON_GROUND
         if self.mode == modes.AUTO_TAKEOFF:
             return LandedState.TAKEOFF
-        if self.mode == modes.AUTO_LAND:
+        if self.mode == modes.AUTO_LAND or self.mode == modes.AUTO_PRECLAND:
             return LandedState.LANDING
         return LandedState.IN_AIR
 
@@ -302,8 +302,23 @@ class Px4Autopilot:
         self.navigator.takeoff((px, py, pz), yaw, world_z_m, from_ground)
         return MavResult.ACCEPTED
 
-    def land(self) -> int:
+    def land(self, precision: int = 0) -> int:
+        """NAV_LAND; ``precision`` is its param2 (PRECISION_LAND_MODE).
+
+        1: opportunistic (lands normally if the target is lost), 2: required
+        (searches for it first); 0: a plain Land.
+        """
+        if precision in (1, 2):
+            self.navigator.precland_mode = precision
+            if self.mode == modes.AUTO_PRECLAND:
+                self.navigator.precland.start(precision)
+                return MavResult.ACCEPTED
+            return self.set_mode(modes.AUTO_PRECLAND)
         return self.set_mode(modes.AUTO_LAND)
+
+    def landing_target(self, t_s: float, position_m: Vec3) -> None:
+        """A LANDING_TARGET measurement: the target's position in the (estimated) world frame."""
+        self.navigator.precland.target.measure(t_s, position_m)
 
     def hold(self) -> int:
         return self.set_mode(modes.HOLD)
@@ -432,7 +447,7 @@ class Px4Autopilot:
             return self._idle()
         position, velocity, heading = self._estimated()
         height = math.inf
-        if mode in (modes.AUTO_LAND, modes.AUTO_RTL, modes.AUTO_MISSION):
+        if mode in (modes.AUTO_LAND, modes.AUTO_RTL, modes.AUTO_MISSION, modes.AUTO_PRECLAND):
             px, py, pz = self.airframe.state.position_m.tolist()
             height = pz - self._ground(px, py, t_s).height_m  # the distance sensor: truth
         sp, then = self.navigator.update(mode, self.params, t_s, position, height)

@@ -112,7 +112,9 @@ class CommandHandlers:
         return self.vehicle.autopilot.terminate()
 
     def land(self, params: Params) -> int:
-        return self.vehicle.autopilot.land()
+        """NAV_LAND; param2 PRECISION_LAND_MODE (1 opportunistic, 2 required): on the target."""
+        precision = int(params[1]) if math.isfinite(params[1]) else 0
+        return self.vehicle.autopilot.land(precision)
 
     def return_to_launch(self, params: Params) -> int:
         return self.vehicle.autopilot.return_to_launch()

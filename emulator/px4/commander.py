@@ -112,7 +112,7 @@ class Commander:
             return "no valid mission"
         if mode == modes.AUTO_TAKEOFF and not self.armed:
             return "not armed"
-        if mode in (modes.AUTO_READY, modes.AUTO_FOLLOW_TARGET, modes.ORBIT, modes.AUTO_PRECLAND):
+        if mode in (modes.AUTO_READY, modes.AUTO_FOLLOW_TARGET, modes.ORBIT):
             return "mode not available"
         return None
 
@@ -181,7 +181,7 @@ class Commander:
     def disarm(self, reason: str) -> None:
         self.armed = False
         self.on_status(Severity.INFO, f"Disarmed by {reason}")
-        if self.mode in (modes.AUTO_LAND, modes.AUTO_TAKEOFF, modes.AUTO_RTL):
+        if self.mode in (modes.AUTO_LAND, modes.AUTO_TAKEOFF, modes.AUTO_RTL, modes.AUTO_PRECLAND):
             self.switch(modes.HOLD)
 
     # ---------------------------------------------------------------- every step

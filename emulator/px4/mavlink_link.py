@@ -39,6 +39,7 @@ from emulator.mavlink_frames import (
     flu_from_frd,
     normalised_quaternion,
     world_euler_from_quaternion_ned,
+    world_from_ned,
 )
 from emulator.px4 import modes, position_targets
 from emulator.px4.autopilot import EstimateFn, Px4Autopilot
@@ -97,6 +98,7 @@ class LinkStats:
     commands_unsupported: int = 0
     setpoints: int = 0
     setpoints_rejected: int = 0
+    landing_targets: int = 0
     offboard_losses: int = 0
     physics_steps: int = 0
     physics_time_skipped_s: float = 0.0
@@ -501,6 +503,8 @@ class EmulatedPx4:
         elif kind == "PARAM_SET":
             if self._addressed_to_us(message.target_system, message.target_component):
                 self.params_protocol.set(message.param_id, message.param_value, message.param_type)
+        elif kind == "LANDING_TARGET":
+            self._on_landing_target(message)
         elif kind in _MISSION_MESSAGES:
             self._on_mission(message, kind)
         elif kind == "HEARTBEAT":
@@ -598,6 +602,31 @@ class EmulatedPx4:
         self._stats.setpoints += 1
         setpoint, yaw_rate = target
         ap.offboard_trajectory(self.now(), setpoint, yaw_rate)
+
+    def _on_landing_target(self, m: mavlink.MAVLink_landing_target_message) -> None:
+        """LANDING_TARGET as PX4's receiver takes it: a position in LOCAL_NED, or angles."""
+        ap = self.autopilot
+        e = ap.reported()
+        if m.position_valid and m.frame == mavlink.MAV_FRAME_LOCAL_NED:
+            east, north, up = world_from_ned((m.x, m.y, m.z))
+            o = self.local_origin_m
+            target = (east + o[0], north + o[1], up + o[2])
+        elif m.distance > 0.0 and all(math.isfinite(a) for a in (m.angle_x, m.angle_y)):
+            # Angles of a levelled down-looking sensor: x about forward (right +), y forward +.
+            tx, ty = math.tan(m.angle_x), math.tan(m.angle_y)
+            below = m.distance / math.sqrt(1.0 + tx * tx + ty * ty)
+            forward, right = ty * below, tx * below
+            c, s = math.cos(e.yaw_rad), math.sin(e.yaw_rad)
+            x, y, z = e.position_m
+            target = (x + c * forward + s * right, y + s * forward - c * right, z - below)
+        else:
+            self._stats.setpoints_rejected += 1
+            return
+        if not all(math.isfinite(v) for v in target):
+            self._stats.setpoints_rejected += 1
+            return
+        self._stats.landing_targets += 1
+        ap.landing_target(self.now(), target)
 
     def _on_mission(self, m: mavlink.MAVLink_message, kind: str) -> None:
         if not self._addressed_to_us(m.target_system, m.target_component):

@@ -18,7 +18,7 @@ there too, so an estimate that drifts moves the held point with it):
 * Land descends at ``MPC_Z_VEL_MAX_DN`` above ``MPC_LAND_ALT1``, at
   ``MPC_LAND_SPEED`` below ``MPC_LAND_ALT2`` and gradually in between
   (PX4's ``math::gradual``), holding its horizontal position.
-* Mission: ``emulator.px4.mission``.
+* Mission: ``emulator.px4.mission``; Precision Land: ``emulator.px4.precland``.
 * Return (RTL): climb to the return altitude (``RTL_RETURN_ALT`` above
   home, lowered inside the ``RTL_CONE_ANG`` cone near home), fly home,
   descend to ``RTL_DESCEND_ALT``, wait ``RTL_LAND_DELAY``, land.
@@ -34,6 +34,7 @@ from emulator.px4.mission import Mission
 from emulator.px4.modes import Px4Mode
 from emulator.px4.params import Px4Params
 from emulator.px4.position_control import NAN, TrajectorySetpoint
+from emulator.px4.precland import PrecisionLanding
 from emulator.quadrotor import GRAVITY_MPS2
 
 Vec3 = tuple[float, float, float]
@@ -75,7 +76,10 @@ class Navigator:
         self.setpoint = TrajectorySetpoint().hold_at(*position_m, yaw_rad)
         self.home_m = home_m
         self.mission = Mission()
+        self.precland = PrecisionLanding()
         self._takeoff_ramp_from_s: float | None = None
+        self.precland_mode = 2
+        """PRECISION_LAND_MODE of the next Precision Land: 1 opportunistic, 2 required."""
         self.rtl_phase = RtlPhase.CLIMB
         self._rtl_alt_m = 0.0
         self._loiter_until_s = 0.0
@@ -100,6 +104,9 @@ class Navigator:
         """PX4's navigator activating ``mode``: set the targets it flies to."""
         if mode in (px4_modes.HOLD, px4_modes.AUTO_LAND, px4_modes.POSCTL):
             self.brake_and_hold(params, position_m, velocity_mps, yaw_rad)
+        elif mode == px4_modes.AUTO_PRECLAND:
+            self.brake_and_hold(params, position_m, velocity_mps, yaw_rad)
+            self.precland.start(self.precland_mode)
         elif mode == px4_modes.AUTO_RTL:
             self.brake_and_hold(params, position_m, velocity_mps, yaw_rad)
             self.rtl_phase = RtlPhase.CLIMB
@@ -189,6 +196,10 @@ class Navigator:
             return sp, None
         if mode == px4_modes.AUTO_RTL:
             return self._rtl(params, t_s, position_m, height_above_ground_m), None
+        if mode == px4_modes.AUTO_PRECLAND:
+            speed = land_speed_mps(params, height_above_ground_m)
+            self.precland.update(params, t_s, position_m, height_above_ground_m, sp, speed)
+            return sp, None
         return sp, None
 
     def _rtl(

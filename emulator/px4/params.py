@@ -87,6 +87,12 @@ class Px4Params:
     rtl_cone_ang_deg: float = _p("RTL_CONE_ANG", 45.0, "half angle of the return-altitude cone")
     nav_acc_rad_m: float = _p("NAV_ACC_RAD", 2.0, "horizontal acceptance radius of a waypoint")
     nav_mc_alt_rad_m: float = _p("NAV_MC_ALT_RAD", 0.8, "vertical acceptance radius of a waypoint")
+    pld_btout_s: float = _p("PLD_BTOUT", 5.0, "precision landing: target lost after this")
+    pld_hacc_rad_m: float = _p("PLD_HACC_RAD", 0.2, "precision landing: over the target within")
+    pld_fappr_alt_m: float = _p("PLD_FAPPR_ALT", 0.1, "precision landing: final approach below")
+    pld_srch_alt_m: float = _p("PLD_SRCH_ALT", 10.0, "precision landing: search altitude")
+    pld_srch_tout_s: float = _p("PLD_SRCH_TOUT", 10.0, "precision landing: search this long")
+    pld_max_srch: int = _p("PLD_MAX_SRCH", 3, "precision landing: searches before giving up")
 
     def with_px4(self, **values: float) -> Px4Params:
         """A copy with parameters changed by their PX4 names: ``with_px4(COM_OF_LOSS_T=0.5)``."""
