@@ -212,3 +212,34 @@ def test_position_control_flies_the_estimate_so_a_drifting_bias_moves_the_vehicl
     assert float(ap.state.position_m[0]) == pytest.approx(-1.5, abs=0.1)  # truth went west
     reported = ap.telemetry(ap.t_s)
     assert reported.position_m[0] == pytest.approx(0.0, abs=0.1)  # PX4 believes it holds
+
+
+def test_battery_geofence_and_rc_loss_failsafes_act_as_their_parameters_say():
+    # Battery: COM_LOW_BAT_ACT 3 returns at critical, lands at emergency.
+    params = Px4Params().with_px4(COM_LOW_BAT_ACT=3)
+    ap = Px4Autopilot(1, airframe_at(z=10.0), params, start_mode=modes.HOLD)
+    sim = Sim(ap)
+    ap.battery.consumed_mah = (1.0 - 0.06) * 5000.0  # 6 %: critical
+    sim.run(0.05)
+    assert ap.mode == modes.AUTO_RTL
+    ap.battery.consumed_mah = (1.0 - 0.04) * 5000.0  # 4 %: emergency
+    sim.run(0.05)
+    assert ap.mode == modes.AUTO_LAND
+
+    # Geofence: 20 m around home, GF_ACTION 3 (Return).
+    params = Px4Params().with_px4(GF_MAX_HOR_DIST=20.0, GF_ACTION=3)
+    ap = Px4Autopilot(2, airframe_at(z=10.0), params, start_mode=modes.HOLD)
+    sim = Sim(ap)
+    assert ap.reposition(30.0, 0.0, 10.0) == MavResult.ACCEPTED
+    sim.run_until(lambda: ap.mode == modes.AUTO_RTL, timeout_s=15.0)
+    assert 19.0 < float(ap.state.position_m[0]) < 23.0
+
+    # RC loss while the pilot flies Position: NAV_RCL_ACT 3 (Land) after COM_RC_LOSS_T.
+    ap = Px4Autopilot(3, airframe_at(z=10.0), Px4Params().with_px4(NAV_RCL_ACT=3))
+    sim = Sim(ap)
+    assert ap.mode == modes.POSCTL
+    ap.rc_signal(False)
+    sim.run(0.4)
+    assert ap.mode == modes.POSCTL
+    sim.run(0.2)
+    assert ap.mode == modes.AUTO_LAND

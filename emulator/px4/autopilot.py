@@ -363,6 +363,13 @@ class Px4Autopilot:
             return self.takeoff()
         return self.commander.request_mode(mode, self.offboard_ok(t_s))
 
+    def rc_signal(self, present: bool, t_s: float | None = None) -> None:
+        """Fault injection: the pilot's RC signal stops (or comes back)."""
+        if present:
+            self.commander.rc_lost_since_s = None
+        elif self.commander.rc_lost_since_s is None:
+            self.commander.rc_lost_since_s = self.t_s if t_s is None else t_s
+
     def rc_mode_switch(self, mode: Px4Mode, t_s: float | None = None) -> bool:
         """The pilot flips the RC mode switch: PX4 obeys at once (Offboard only with a stream)."""
         return self.commander.rc_switch(mode, self.offboard_ok(t_s))
@@ -410,6 +417,13 @@ class Px4Autopilot:
             self.position_control.reset()
         offboard_age_s = t_s - self.offboard.last_t_s
         commander.update(p, dt, offboard_age_s, detector.landed, detector.landed_for_s)
+        if commander.armed and not detector.landed:
+            distance = height = 0.0
+            if p.gf_max_hor_dist_m > 0.0 or p.gf_max_ver_dist_m > 0.0:  # the geofence is on
+                (px, py, pz), _, _ = self._estimated()
+                hx, hy, hz = self.home_m
+                distance, height = math.hypot(px - hx, py - hy), pz - hz
+            commander.check_failsafes(p, t_s, self.battery.remaining, distance, height)
 
         setpoint = self._control(t_s, dt)
         self.thrust_sp = setpoint.thrust if commander.armed else 0.0

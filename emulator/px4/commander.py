@@ -17,7 +17,8 @@ refused in the air unless forced. Failsafes, one table (``FAILSAFES``),
 checked every physics step: offboard loss (no setpoint for
 ``COM_OF_LOSS_T``) runs ``COM_OBL_RC_ACT``. Auto-disarm:
 ``COM_DISARM_LAND`` after landing, ``COM_DISARM_PRFLT`` when armed and
-never flown. Status texts go to ``on_status`` (MAVLink STATUSTEXT).
+never flown; battery, geofence and RC loss (``check_failsafes``). Status
+texts go to ``on_status`` (MAVLink STATUSTEXT).
 """
 
 from __future__ import annotations
@@ -61,8 +62,20 @@ LOSS_ACTION_MODE: dict[OffboardLossAction, Px4Mode | None] = {
     OffboardLossAction.TERMINATE: None,
     OffboardLossAction.DISARM: None,
 }
-FAILSAFES = (("offboard setpoints older than COM_OF_LOSS_T", "COM_OBL_RC_ACT"),)
-"""Condition → action, the table the docs mirror (more rows join as failsafes are added)."""
+FAILSAFES = (
+    ("offboard setpoints older than COM_OF_LOSS_T", "COM_OBL_RC_ACT"),
+    ("battery below BAT_CRIT_THR (BAT_EMERGEN_THR: Land)", "COM_LOW_BAT_ACT"),
+    ("farther than GF_MAX_HOR_DIST from home or higher than GF_MAX_VER_DIST", "GF_ACTION"),
+    ("RC lost for COM_RC_LOSS_T while the pilot flies (a manual mode)", "NAV_RCL_ACT"),
+)
+"""Condition → action, the table the docs mirror."""
+
+GF_ACTION_MODE: dict[int, Px4Mode | None] = {
+    2: modes.HOLD, 3: modes.AUTO_RTL, 4: None, 5: modes.AUTO_LAND
+}  # fmt: skip
+NAV_RCL_ACT_MODE: dict[int, Px4Mode | None] = {
+    1: modes.HOLD, 2: modes.AUTO_RTL, 3: modes.AUTO_LAND, 5: None, 6: None
+}  # fmt: skip
 
 StatusFn = Callable[[Severity, str], None]
 
@@ -90,6 +103,9 @@ class Commander:
         self.armed_for_s = 0.0
         self.flew_since_arming = armed
         self.offboard_losses = 0
+        self.rc_lost_since_s: float | None = None
+        """When the pilot's RC signal stopped (fault injection), None while it is there."""
+        self._latched: set[str] = set()
         self._enter_mode = enter_mode
         self.on_status = on_status
 
@@ -209,6 +225,55 @@ class Commander:
             self.disarm("landing")
         elif not self.flew_since_arming and 0.0 < p.com_disarm_prflt_s <= self.armed_for_s:
             self.disarm("preflight timeout")
+
+    def check_failsafes(
+        self,
+        params: Px4Params,
+        t_s: float,
+        battery_remaining: float,
+        distance_from_home_m: float,
+        height_above_home_m: float,
+    ) -> None:
+        """The battery, geofence and RC-loss rows of FAILSAFES; each acts once per breach."""
+        p = params
+        if p.bat_crit_thr > 0.0 and battery_remaining <= p.bat_crit_thr:
+            emergency = battery_remaining <= p.bat_emergen_thr
+            key = "battery emergency" if emergency else "battery critical"
+            if key not in self._latched:
+                self._latched.add(key)
+                self.on_status(Severity.CRITICAL, f"Failsafe: {key}")
+                if p.com_low_bat_act == 2 or (p.com_low_bat_act == 3 and emergency):
+                    self._act(modes.AUTO_LAND)
+                elif p.com_low_bat_act == 3:
+                    self._act(modes.AUTO_RTL)
+        elif battery_remaining <= p.bat_low_thr and "battery low" not in self._latched:
+            self._latched.add("battery low")
+            self.on_status(Severity.WARNING, "Low battery level")
+        out = (0.0 < p.gf_max_hor_dist_m < distance_from_home_m) or (
+            0.0 < p.gf_max_ver_dist_m < height_above_home_m
+        )
+        if out and "geofence" not in self._latched:
+            self._latched.add("geofence")
+            self.on_status(Severity.CRITICAL, "Failsafe: geofence breached")
+            if p.gf_action in GF_ACTION_MODE:
+                self._act(GF_ACTION_MODE[p.gf_action], terminate=p.gf_action == 4)
+        elif not out:
+            self._latched.discard("geofence")
+        lost = self.rc_lost_since_s is not None and t_s - self.rc_lost_since_s > p.com_rc_loss_t_s
+        if lost and self.mode in MANUAL_MODES and "rc" not in self._latched:
+            self._latched.add("rc")
+            self.on_status(Severity.CRITICAL, "Failsafe: manual control lost")
+            if p.nav_rcl_act in NAV_RCL_ACT_MODE:
+                self._act(NAV_RCL_ACT_MODE[p.nav_rcl_act], terminate=p.nav_rcl_act in (5, 6))
+        elif not lost:
+            self._latched.discard("rc")
+
+    def _act(self, mode: Px4Mode | None, terminate: bool = False) -> None:
+        if mode is None or terminate:
+            self.terminate()
+            return
+        if mode != self.mode:
+            self.switch(mode)
 
     def _failsafe(self, mode: Px4Mode | None, action: OffboardLossAction) -> None:
         """Run a failsafe action: a mode, or termination / disarm (both cut the motors)."""

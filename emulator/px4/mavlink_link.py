@@ -310,6 +310,10 @@ class EmulatedPx4:
         """The pilot's RC mode switch (takeover, or the operator's engage by RC)."""
         return self.autopilot.rc_mode_switch(mode, t_s=self.now())
 
+    def rc_signal(self, present: bool) -> None:
+        """Fault injection: the pilot's RC signal stops (or comes back): NAV_RCL_ACT applies."""
+        self.autopilot.rc_signal(present, t_s=self.now())
+
     def telemetry_blackout_until(self, t_s: float) -> None:
         """Drop every outgoing datagram until clock time ``t_s`` (telemetry-loss fault)."""
         self._blackout_until_s = t_s
