@@ -392,6 +392,11 @@ class CameraRenderer:
             outline_c = _clip_near(outline_c)
             if len(outline_c) < 3:
                 return
+        outline_px = self._pixels(outline_c)
+        h, w = self._shape
+        (x0, y0), (x1, y1) = outline_px.min(axis=0), outline_px.max(axis=0)
+        if x1 < 0.0 or y1 < 0.0 or x0 >= w or y0 >= h:
+            return  # wholly outside the frame: no warp, no fill
         # Texture → frame: the homography through the texture's four corners as the lens
         # images them (exact for the pinhole, the lens's bend spread evenly over the object).
         th, tw = texture.shape[:2]
@@ -407,7 +412,7 @@ class CameraRenderer:
             shifted = plane.copy()
             shifted[:, 2] -= cam
             homography = k @ R_wc.T @ shifted
-        fills.append(_TextureFill(_fixed(self._pixels(outline_c)), texture, homography))
+        fills.append(_TextureFill(_fixed(outline_px), texture, homography))
 
     def _project_sun(
         self, fills: list[_AnyFill], cam: np.ndarray, R_wc: np.ndarray, rover: RoverState
@@ -420,12 +425,17 @@ class CameraRenderer:
         c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
         rx, ry = rover.position_m[0], rover.position_m[1]
         half_l, half_w = self._half_body
+        reach = math.hypot(half_l, half_w)
         for outline, lift in (
             (uav_shadow_xy(cam, pad_z, sun), -field.shadow_depth),
             (glare_xy(cam, pad_z, sun, field.glare_lobe_deg), GLARE_STRENGTH),
         ):
             if outline is None or lift == 0.0:
                 continue
+            centre = outline.mean(axis=0)
+            radius = float(np.abs(outline - centre).max()) * math.sqrt(2.0)
+            if math.hypot(centre[0] - rx, centre[1] - ry) > reach + radius:
+                continue  # falls beside the rover: nothing glossy or shaded to draw
             # Into the rover's frame, cut to its top, back into the world at the pad's height.
             dx, dy = outline[:, 0] - rx, outline[:, 1] - ry
             local = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)

@@ -96,6 +96,7 @@ class PointMassQuadrotor:
         self.t_s = 0.0
         self._delayed: deque[tuple[float, AttitudeSetpoint]] = deque()
         self._active: AttitudeSetpoint | None = None
+        self._flown: tuple[AttitudeSetpoint, tuple[float, ...], AttitudeSetpoint] | None = None
         self._max_tilt_rad = math.radians(spec.max_tilt_deg)
         self._max_tilt_rate_radps = math.radians(spec.max_tilt_rate_dps)
         self._max_yaw_rate_radps = math.radians(spec.max_yaw_rate_dps)
@@ -144,7 +145,11 @@ class PointMassQuadrotor:
         if self.realism.attitude_delay_s > 0.0:
             setpoint = self._delay(setpoint)
         if self.attitude_error is not None:
-            setpoint = flown_setpoint(setpoint, self.attitude_error(self.t_s))
+            error = self.attitude_error(self.t_s)
+            flown = self._flown
+            if flown is None or flown[0] is not setpoint or flown[1] != error:
+                flown = self._flown = (setpoint, error, flown_setpoint(setpoint, error))
+            setpoint = flown[2]
         if (
             height_above_surface_m is None
             and self.surface_height is not None

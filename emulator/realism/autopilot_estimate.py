@@ -27,6 +27,8 @@ from emulator.realism.gauss_markov import GaussMarkov, white
 from emulator.realism.seeding import model_rng
 from emulator.realism.spec import RealismSpec
 
+ATTITUDE_ERROR_STEP_S = 0.02
+
 
 def _wrap(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
@@ -47,6 +49,7 @@ class AutopilotEstimate:
         heading = math.radians(spec.heading_error_deg)
         self._heading_error = GaussMarkov(heading, spec.attitude_error_tau_s, rng, 1)
         self._last: tuple[VehicleTelemetry, VehicleTelemetry] | None = None
+        self._attitude_cache: tuple[float, tuple[float, float, float]] | None = None
         self.perfect = not any(
             (
                 spec.position_white_m,
@@ -61,9 +64,18 @@ class AutopilotEstimate:
         )
 
     def attitude_error_rad(self, t_s: float) -> tuple[float, float, float]:
-        """(roll, pitch, yaw) believed − true at ``t_s``."""
+        """(roll, pitch, yaw) believed − true at ``t_s``, advanced at most every 20 ms.
+
+        The errors wander over a minute: stepping them at every 5 ms physics
+        step changed nothing but the cost.
+        """
+        cached = self._attitude_cache
+        if cached is not None and t_s - cached[0] < ATTITUDE_ERROR_STEP_S and t_s >= cached[0]:
+            return cached[1]
         roll, pitch = self._tilt_error.at(t_s).tolist()
-        return roll, pitch, float(self._heading_error.at(t_s)[0])
+        error = (roll, pitch, float(self._heading_error.at(t_s)[0]))
+        self._attitude_cache = (t_s, error)
+        return error
 
     def __call__(self, truth: VehicleTelemetry) -> VehicleTelemetry:
         """The estimate of ``truth``; the same sample asked twice gets the same answer."""
