@@ -15,19 +15,32 @@ asyncio transports, ``CanTransport`` with a Notifier, are what the services
 use; here nothing may depend on thread timing.) Each run gets its own
 channel name, so runs in one process — tests, campaign workers — never hear
 each other.
+
+Link faults (``[faults]``, SPEC §5.5) act on the frames between the bus and
+each receiver, in both directions: each frame is lost with ``link_loss``,
+delivered ``link_latency_s`` late, and nothing from the rover arrives while
+the link is silent. Their randomness is the scenario seed's own stream, so a
+faulty run is as reproducible as a clean one. ``rover_unsafe`` is the
+daemon's emergency brake: its flag says unsafe whatever the policy thinks.
+``rover_restart_at_s`` kills the daemon: it is silent (and deaf) for
+``ROVER_RESTART_DOWNTIME_S`` — systemd's RestartSec plus start-up — and its
+successor carries on from the state the daemon persisted
+(``RoverCoordinator.snapshot``), as the real one does from its state file.
 """
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import itertools
 import os
 from dataclasses import dataclass
 
 import can
+import numpy as np
 
-from companion.landing.uav_phase import phase_of
-from companion.messages import FlightMode, TargetEstimate
 from companion.rover_client import RoverLinkState
+from emulator.faults.schedule import FaultSpec
 from rover_link.codec import (
     ROVER_SEQ_BITS,
     STATUS_SEQ_BITS,
@@ -36,6 +49,7 @@ from rover_link.codec import (
     SequenceCounter,
 )
 from rover_link.coordinator import RoverCoordinator
+from rover_link.coordinator_state import CoordinatorState
 from rover_link.landing_policy import SafetyThresholds
 from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
 from rover_link.transports.base import Frame
@@ -62,9 +76,45 @@ def _drain(bus: can.BusABC) -> list[Frame]:
     return frames
 
 
+ROVER_RESTART_DOWNTIME_S = 3.0
+LINK_FAULT_STREAM = 0x1117
+"""Mixed into the scenario seed for the link's own random stream (loss)."""
+
+
+class _FaultyChannel:
+    """Frames between the bus and one receiver: lost with ``loss``, late by ``latency_s``."""
+
+    def __init__(self, faults: FaultSpec, rng: np.random.Generator) -> None:
+        self.loss = faults.link_loss
+        self.latency_s = faults.link_latency_s
+        self.rng = rng
+        self._queue: collections.deque[tuple[float, Frame]] = collections.deque()
+
+    @property
+    def clean(self) -> bool:
+        return self.loss == 0.0 and self.latency_s == 0.0 and not self._queue
+
+    def pass_on(self, frames: list[Frame], now_s: float) -> list[Frame]:
+        """What comes out now of ``frames`` sent now and the late ones already queued."""
+        for frame in frames:
+            if self.loss > 0.0 and self.rng.random() < self.loss:
+                continue
+            self._queue.append((now_s + self.latency_s, frame))
+        out = []
+        while self._queue and self._queue[0][0] <= now_s + 1e-9:
+            out.append(self._queue.popleft()[1])
+        return out
+
+
 class _UavEnd:
     def __init__(
-        self, uav_id: int, bus: can.BusABC, codec: RoverLinkCodec, max_age_s: float
+        self,
+        uav_id: int,
+        bus: can.BusABC,
+        codec: RoverLinkCodec,
+        max_age_s: float,
+        down: _FaultyChannel,
+        up: _FaultyChannel,
     ) -> None:
         self.uav_id = uav_id
         self.bus = bus
@@ -74,6 +124,8 @@ class _UavEnd:
         self.last_phase: UavPhase | None = None
         self.next_report_s = 0.0
         self.heard_broadcasts = 0
+        self.down = down
+        self.up = up
 
 
 class FastRoverLink:
@@ -87,23 +139,35 @@ class FastRoverLink:
         landing_timeout_s: float = 120.0,
         max_age_s: float = 0.5,
         rate_hz: float = 10.0,
+        faults: FaultSpec | None = None,
+        seed: int = 0,
     ) -> None:
+        self.faults = faults or FaultSpec()
         self.period_s = 1.0 / rate_hz
         self._next_broadcast_s = 0.0
         self._broadcasts = 0
         self._last_flag: LandingFlag | None = None
         self.channel = f"coopland-fast-{os.getpid()}-{next(_CHANNELS)}"
         self.codec = RoverLinkCodec()
+        self._coordinator_args = (thresholds, list(uav_ids), landing_timeout_s, max_age_s)
         self.coordinator = RoverCoordinator(
             thresholds, uav_ids, landing_timeout_s, rover_max_age_s=max_age_s
         )
+        self.restarts = 0
+        self._down_until_s: float | None = None
+        self._persisted: CoordinatorState | None = None
         self._rover_bus = can.Bus(
             interface="virtual", channel=self.channel, receive_own_messages=False
         )
         self._rover_assembler = FrameAssembler(max_age_s, self.codec)
         self._rover_seq = SequenceCounter(ROVER_SEQ_BITS)
+        streams = np.random.SeedSequence([seed, LINK_FAULT_STREAM]).spawn(2 * len(uav_ids))
+        channels = [_FaultyChannel(self.faults, np.random.default_rng(s)) for s in streams]
         self._uavs = {
-            uav_id: _UavEnd(uav_id, self._bus(), self.codec, max_age_s) for uav_id in uav_ids
+            uav_id: _UavEnd(
+                uav_id, self._bus(), self.codec, max_age_s, channels[2 * i], channels[2 * i + 1]
+            )
+            for i, uav_id in enumerate(uav_ids)
         }
         self.stats = LinkStats()
 
@@ -123,12 +187,22 @@ class FastRoverLink:
         if self._last_flag is not None and now + 1e-9 < self._next_broadcast_s:
             return self._last_flag
         self._next_broadcast_s = now + self.period_s
+        if self._restarting(now):
+            _drain(self._rover_bus)  # nobody is listening while the daemon is down
+            assert self._last_flag is not None
+            return self._last_flag
+        for end in self._uavs.values():  # late status frames due by now
+            if not end.up.clean:
+                for frame in end.up.pass_on([], now):
+                    _send(end.bus, frame)
         for frame in _drain(self._rover_bus):
             message = self._rover_assembler.feed(frame, now)
             if isinstance(message, UavStatus):
                 self.coordinator.on_status(message, now)
         self.coordinator.on_rover_state(rover, now)
         flag = self.coordinator.tick(now)
+        if self.faults.rover_unsafe(now):
+            flag = dataclasses.replace(flag, safe=False)  # the rover's emergency brake
         frames = self.codec.encode_flag(flag)
         frames += self.codec.encode_rover_state(rover, self._rover_seq.next())
         for frame in frames:
@@ -139,29 +213,53 @@ class FastRoverLink:
         self._last_flag = flag
         return flag
 
+    def _restarting(self, now_s: float) -> bool:
+        """True while the daemon is down; its successor starts from the persisted schedule."""
+        at = self.faults.rover_restart_at_s
+        if at is not None and self.restarts == 0 and now_s >= at and self._last_flag is not None:
+            self.restarts = 1
+            self._down_until_s = at + ROVER_RESTART_DOWNTIME_S
+            self._persisted = self.coordinator.snapshot()
+        if self._down_until_s is None:
+            return False
+        if now_s < self._down_until_s:
+            return True
+        thresholds, ids, timeout, max_age = self._coordinator_args
+        self.coordinator = RoverCoordinator(
+            thresholds, ids, timeout, rover_max_age_s=max_age, restored=self._persisted
+        )
+        self._rover_assembler = FrameAssembler(max_age, self.codec)
+        self._down_until_s = None
+        return False
+
     # -- a UAV's side ----------------------------------------------------------------------
 
     def hear(self, uav_id: int, now_s: float) -> tuple[LandingFlag | None, RoverState | None]:
         """What this UAV's companion has heard and still trusts: flag and rover state, or None."""
         end = self._uavs[uav_id]
-        if end.heard_broadcasts != self._broadcasts:  # all a UAV acts on comes from the rover
+        # All a UAV acts on comes from the rover: with a clean channel, nothing new
+        # can have arrived since the rover's last broadcast.
+        if end.heard_broadcasts != self._broadcasts or not end.down.clean:
             end.heard_broadcasts = self._broadcasts
-            for frame in _drain(end.bus):
+            frames = _drain(end.bus)
+            if self.faults.link_silent(now_s):
+                frames = []
+            for frame in end.down.pass_on(frames, now_s):
                 end.state.on_frame(frame, now_s)
         return end.state.flag(now_s), end.state.rover_state(now_s)
 
     def report(self, uav_id: int, phase: UavPhase, now_s: float) -> None:
         end = self._uavs[uav_id]
         status = UavStatus(now_s, uav_id, phase, seq=end.status_seq.next())
-        _send(end.bus, self.codec.encode_status(status))
+        if self.faults.link_silent(now_s):
+            return  # nothing crosses a silent link, either way
+        for frame in end.up.pass_on([self.codec.encode_status(status)], now_s):
+            _send(end.bus, frame)
         self.stats.frames_to_rover += 1
 
-    def report_mode(
-        self, uav_id: int, mode: FlightMode, estimate: TargetEstimate | None, now_s: float
-    ) -> None:
+    def report_phase(self, uav_id: int, phase: UavPhase, now_s: float) -> None:
         """The companion's status report: at ``rate_hz``, and at once when the phase changes."""
         end = self._uavs[uav_id]
-        phase = phase_of(mode, estimate)
         if phase is end.last_phase and now_s + 1e-9 < end.next_report_s:
             return
         end.last_phase = phase

@@ -1,12 +1,15 @@
 """Fast mode: the whole cooperative landing in one process on the simulated clock.
 
-The emulator owns the world (rover motion, airframes, wind, cameras, contact
-and scoring); the companion's real objects (estimator, automaton, controller)
-and the rover daemon's real schedule (``RoverCoordinator``) run in the loop
-unchanged, and talk through the DBC message set on a python-can virtual bus
-(``fast_link``) — the same bytes a CAN-linked rover and UAV exchange. The run
-is a pure function of the scenario and its seed: no wall clock, no threads,
-no global random state.
+The emulator owns the world (rover motion, wind, cameras, the pad, scoring);
+each UAV is an emulated PX4 (``emulator.px4.Px4Autopilot``: modes,
+failsafes, position control over the point mass) flown by the companion's
+real objects — the landing pipeline under the safety supervisor
+(``companion.flight_cycle``), engaged by an emulated pilot's RC switch —
+and the rover daemon's real schedule (``RoverCoordinator``). They talk
+through the DBC message set on a python-can virtual bus (``fast_link``) —
+the same bytes a CAN-linked rover and UAV exchange. ``[faults]`` enter at
+these edges. The run is a pure function of the scenario and its seed: no
+wall clock, no threads, no global random state.
 """
 
 from __future__ import annotations
@@ -14,136 +17,49 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
-from companion.control.attitude_mapping import AttitudeLimits
-from companion.control.error_state import Station
-from companion.control.landing_controller import ControllerConfig
-from companion.estimation.estimator_factory import build_estimator, vision_config
 from companion.estimation.truth import relative_estimate
-from companion.landing.automaton import AutomatonConfig
-from companion.messages import (
-    AttitudeSetpoint,
-    CameraFrame,
-    FlightMode,
-    LandingFlag,
-    ModeTransition,
-    RoverState,
-    VehicleTelemetry,
-)
-from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
-from emulator.camera_renderer import CameraRenderer
+from companion.messages import FlightMode, LandingFlag, RoverState
 from emulator.fast_link import FastRoverLink
-from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
-from emulator.result import RunResult, UavResult
+from emulator.fast_uav import EmulatedUav, pipeline_config, start_state
+from emulator.pad_surface import pad_or_ground
+from emulator.px4.world import SurfaceSample
+from emulator.referee import CompanionEnd, Referee
+from emulator.result import RunResult
 from emulator.rover_motion import RoverMotion
-from emulator.scenario import LandingPolicySpec, Scenario, UavSpec
-from emulator.touchdown import Contact, ContactKind, detect_contact
+from emulator.run_trace import RunTrace, UavTrace
+from emulator.scenario import LandingPolicySpec, Scenario
+from emulator.touchdown import detect_contact
 from emulator.wind import WindField
 from rover_link.landing_policy import SafetyThresholds
 from rover_link.messages import UavPhase
 
+__all__ = [
+    "CAMERA_ESTIMATORS",
+    "EstimatorUnavailableError",
+    "FastRun",
+    "RunTrace",
+    "UavTrace",
+    "pipeline_config",
+    "run_fast",
+    "start_state",
+]
+
 SUPPORTED_ESTIMATORS = ("truth", "vision", "cooperative")
 CAMERA_ESTIMATORS = ("vision", "cooperative")
+LEFT_PAD_M = 0.3
+"""Above the pad by this much, a UAV that landed has left it again."""
 
 
 class EstimatorUnavailableError(ValueError):
     """The scenario asks for an estimator this build cannot run in fast mode."""
 
 
-@dataclass
-class UavTrace:
-    """What the plots need, sampled at the control rate."""
-
-    t_s: list[float] = field(default_factory=list)
-    position_m: list[tuple[float, float, float]] = field(default_factory=list)
-    rel_position_m: list[tuple[float, float, float]] = field(default_factory=list)
-    rel_velocity_mps: list[tuple[float, float, float]] = field(default_factory=list)
-    mode: list[str] = field(default_factory=list)
-    transitions: list[ModeTransition] = field(default_factory=list)
-    contact: Contact | None = None
-
-
-@dataclass
-class RunTrace:
-    t_s: list[float] = field(default_factory=list)
-    rover_position_m: list[tuple[float, float, float]] = field(default_factory=list)
-    rover_heading_rad: list[float] = field(default_factory=list)
-    landing_safe: list[bool] = field(default_factory=list)
-    uavs: dict[int, UavTrace] = field(default_factory=dict)
-
-
-def start_state(spec: UavSpec, rover: RoverState) -> QuadrotorState:
-    """Hovering at ``offset_m`` in the rover's frame at t = 0, facing the rover's heading."""
-    c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
-    ox, oy, oz = spec.offset_m
-    position = np.array(
-        [rover.position_m[0] + c * ox - s * oy, rover.position_m[1] + s * ox + c * oy, oz]
-    )
-    return QuadrotorState(position, np.zeros(3), yaw_rad=rover.heading_rad)
-
-
-class EmulatedUav:
-    """One UAV in fast mode: its airframe (emulator) and its companion pipeline (real)."""
-
-    def __init__(
-        self,
-        spec: UavSpec,
-        scenario: Scenario,
-        rover: RoverState,
-        estimator: str,
-        camera_rng: np.random.Generator,
-    ) -> None:
-        self.spec = spec
-        vehicle = scenario.vehicle
-        self.airframe = PointMassQuadrotor(vehicle, start_state(spec, rover))
-        config = pipeline_config(spec, scenario)
-        self.estimator = estimator
-        self.pipeline = LandingPipeline(config, build_estimator(estimator, config))
-        self.renderer: CameraRenderer | None = None
-        if estimator in CAMERA_ESTIMATORS:
-            self.renderer = CameraRenderer(
-                scenario.camera, scenario.disturbance, scenario.rover, camera_rng
-            )
-        self.frame_period_s = 1.0 / scenario.camera.rate_hz
-        self.next_frame_t_s = 0.0
-        self.pending_frame: CameraFrame | None = None
-        self.setpoint = AttitudeSetpoint(
-            0.0, 0.0, 0.0, rover.heading_rad, 0.0, vehicle.hover_thrust
-        )
-        self.result = UavResult(id=spec.id)
-        self.trace = UavTrace()
-        self.on_pad = False
-        self.finished = False
-        self.pad_offset_m: tuple[float, float] = (0.0, 0.0)
-
-    @property
-    def airborne(self) -> bool:
-        return not self.on_pad and not self.finished
-
-    def telemetry(self, t_s: float) -> VehicleTelemetry:
-        return self.airframe.telemetry(t_s, armed=not self.on_pad, landed=self.on_pad)
-
-    def capture(self, t_s: float, rover_now: Callable[[], RoverState]) -> None:
-        """The camera's shutter: a frame from the true pose now, handed over next cycle."""
-        if self.renderer is None or t_s + 1e-9 < self.next_frame_t_s:
-            return
-        self.next_frame_t_s += self.frame_period_s
-        if self.on_pad or self.finished:
-            return
-        state = self.airframe.state
-        frame = self.renderer.render(
-            t_s, state.position_m, state.roll_rad, state.pitch_rad, state.yaw_rad, rover_now()
-        )
-        if frame is not None:
-            self.pending_frame = frame
-
-    def take_frame(self) -> CameraFrame | None:
-        frame, self.pending_frame = self.pending_frame, None
-        return frame
+class HilOnlyFaultError(EstimatorUnavailableError):
+    """The scenario injects a fault only hil can (a process to kill): the CLI exits 2."""
 
 
 class _RoverAt:
@@ -178,33 +94,6 @@ def safety_thresholds(landing: LandingPolicySpec) -> SafetyThresholds:
     )
 
 
-def pipeline_config(spec: UavSpec, scenario: Scenario) -> PipelineConfig:
-    """The companion configuration an integrator would write for this airframe and station."""
-    vehicle = scenario.vehicle
-    station = Station(
-        behind_m=-spec.offset_m[0],
-        left_m=spec.offset_m[1],
-        height_m=spec.offset_m[2] - scenario.rover.pad_height_m,
-    )
-    limits = AttitudeLimits(max_tilt_deg=vehicle.max_tilt_deg, hover_thrust=vehicle.hover_thrust)
-    camera = scenario.camera
-    return PipelineConfig(
-        uav_id=spec.id,
-        station=station,
-        controller=ControllerConfig(limits=limits),
-        automaton=AutomatonConfig(has_goal=spec.goal_m is not None),
-        goal_m=spec.goal_m,
-        vision=vision_config(
-            width_px=camera.width_px,
-            height_px=camera.height_px,
-            hfov_deg=camera.hfov_deg,
-            tilt_deg=camera.tilt_deg,
-            pad_height_m=scenario.rover.pad_height_m,
-            pixel_noise_px=scenario.disturbance.pixel_noise_px,
-        ),
-    )
-
-
 class FastRun:
     """One fast-mode run; ``run()`` returns the result and the trace for plotting."""
 
@@ -216,27 +105,49 @@ class FastRun:
                 f"estimator {self.estimator!r} is not available in fast mode yet "
                 f"(available: {', '.join(SUPPORTED_ESTIMATORS)}); run with --estimator truth"
             )
+        if scenario.faults.companion_restart_at_s is not None:
+            raise HilOnlyFaultError(
+                "faults.companion_restart_at_s kills and restarts the companion process: "
+                "hil only (run with --mode hil)"
+            )
         self.rover_motion = RoverMotion(scenario.rover)
         rover0 = self.rover_motion.state_at(0.0)
+        self._pad_top_m = rover0.position_m[2]  # the rover is level
+        self._rover_at: Callable[[], RoverState] = lambda: rover0
         seeds = np.random.SeedSequence(scenario.seed).spawn(len(scenario.uavs))
+        self.winds = [
+            WindField(scenario.disturbance, np.random.default_rng(seed)) for seed in seeds
+        ]
         # Each UAV's camera draws from a child of its own seed: adding a camera leaves
         # the wind of a seed unchanged.
         self.uavs = [
             EmulatedUav(
-                spec, scenario, rover0, self.estimator, np.random.default_rng(seed.spawn(1)[0])
+                spec,
+                scenario,
+                rover0,
+                self.estimator,
+                np.random.default_rng(seed.spawn(1)[0]),
+                wind.step,
+                self._surface,
+                self._pad_top_m + 0.01,
             )
-            for spec, seed in zip(scenario.uavs, seeds, strict=True)
-        ]
-        self.winds = [
-            WindField(scenario.disturbance, np.random.default_rng(seed)) for seed in seeds
+            for spec, seed, wind in zip(scenario.uavs, seeds, self.winds, strict=True)
         ]
         self.link = FastRoverLink(
-            safety_thresholds(scenario.landing), [u.spec.id for u in self.uavs]
+            safety_thresholds(scenario.landing),
+            [u.spec.id for u in self.uavs],
+            faults=scenario.faults,
+            seed=scenario.seed,
         )
-        self.trace = RunTrace(uavs={u.spec.id: u.trace for u in self.uavs})
-        self.min_separation_m = math.inf
-        self.landed_order: list[int] = []  # the referee's: the order of good touchdowns
-        self._pad_top_m = self.rover_motion.state_at(0.0).position_m[2]  # the rover is level
+        self.referee = Referee([u.spec.id for u in self.uavs], scenario.rover.body_size_m)
+        self.trace = RunTrace(uavs={u.spec.id: u.trace_of for u in self.uavs})
+        self._flag: LandingFlag | None = None
+
+    # ---------------------------------------------------------------- the world
+
+    def _surface(self, x_m: float, y_m: float, t_s: float) -> SurfaceSample:
+        """The pad (a square on the rover at pad height) or the ground around it."""
+        return pad_or_ground(self._rover_at(), self.scenario.rover.pad_size_m, x_m, y_m)
 
     def _landing_flag(self, rover: RoverState) -> LandingFlag:
         """The rover's cycle: its coordinator decides, the flag goes out on the bus."""
@@ -244,28 +155,31 @@ class FastRun:
 
     def _control(self, uav: EmulatedUav, rover: RoverState, flag: LandingFlag) -> None:
         """One companion cycle on what this UAV heard (``flag`` is the rover's, for the trace)."""
-        telemetry = uav.telemetry(rover.t_s)
-        frame = uav.take_frame()
         heard_flag, heard_rover = self.link.hear(uav.spec.id, rover.t_s)
-        inputs = CycleInputs(
-            telemetry=telemetry,
-            flag=heard_flag,
-            frame=frame,
-            rover=self._rover_known(uav, rover, heard_rover),
-        )
-        out = uav.pipeline.step(inputs)
-        self.link.report_mode(uav.spec.id, out.mode, out.estimate, rover.t_s)
-        for transition in out.transitions:
-            self._on_transition(uav, transition)
-        if out.setpoint is not None:
-            uav.setpoint = out.setpoint
+        known = self._rover_known(uav, rover, heard_rover)
+        decision = uav.control(rover.t_s, heard_flag, known)
+        self.link.report_phase(uav.spec.id, uav.cycle.phase(), rover.t_s)
+        out = decision.out
+        tr = uav.trace_of
+        if out is not None:
+            for transition in out.transitions:
+                tr.transitions.append(transition)
+                if (
+                    transition.from_mode is FlightMode.LAND
+                    and transition.to_mode is FlightMode.HOVER_TRACK
+                ):
+                    self.referee.results[uav.spec.id].aborts += 1
+        telemetry = uav.autopilot.airframe.telemetry(rover.t_s)
         truth = relative_estimate(rover, telemetry)
-        tr = uav.trace
         tr.t_s.append(rover.t_s)
         tr.position_m.append(telemetry.position_m)
         tr.rel_position_m.append(truth.rel_position_m)
         tr.rel_velocity_mps.append(truth.rel_velocity_mps)
-        tr.mode.append(out.mode.value)
+        mode = uav.cycle.mode
+        engagement = uav.cycle.supervisor.engagement
+        tr.mode.append(
+            mode.value if mode is not None and uav.cycle.supervisor.flying else engagement.value
+        )
 
     @staticmethod
     def _rover_known(
@@ -282,104 +196,59 @@ class FastRun:
             return heard
         return None
 
-    def _on_transition(self, uav: EmulatedUav, transition: ModeTransition) -> None:
-        uav.trace.transitions.append(transition)
-        if transition.from_mode is FlightMode.LAND and transition.to_mode is FlightMode.HOVER_TRACK:
-            uav.result.aborts += 1
-        if transition.to_mode is FlightMode.TAKEOFF:
-            uav.on_pad = False
-        if transition.to_mode is FlightMode.ABORTED:
-            uav.finished = True  # it reports ABORTED this cycle: the rover moves it back
-            uav.result.outcome = "aborted"
-            uav.result.reason = f"landing aborted: {transition.reason}"
-
-    def _physics(
-        self, uav: EmulatedUav, wind_index: int, rover_now: Callable[[], RoverState], dt: float
-    ) -> None:
-        """One physics step; ``rover_now()`` is the rover at the step's end, asked only if needed.
-
-        Most steps of a flight need no rover at all (the UAV is above the pad's
-        surface, nothing to carry or touch), and evaluating the path 200 times a
-        second was a tenth of a truth run.
-        """
-        if uav.finished:
+    def _physics(self, uav: EmulatedUav, t_s: float, dt: float) -> None:
+        """One physics step of this UAV's PX4 and airframe, then the referee looks."""
+        if uav.down:
             return
-        if uav.on_pad:
-            rover = rover_now()
-            uav.airframe.rest_on(rover.position_m[2], np.array(rover.velocity_mps))
-            c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
-            ox, oy = uav.pad_offset_m
-            state = uav.airframe.state
-            state.position_m[0] = rover.position_m[0] + c * ox - s * oy
-            state.position_m[1] = rover.position_m[1] + s * ox + c * oy
-            return
-        previous_z = float(uav.airframe.state.position_m[2])
-        wind = self.winds[wind_index].step(dt)
-        uav.airframe.step(uav.setpoint, wind, dt)
-        state = uav.airframe.state
+        autopilot = uav.autopilot
+        autopilot.step(t_s, dt)
+        state = autopilot.state
         z = float(state.position_m[2])
+        previous_z, uav.previous_z_m = uav.previous_z_m, z
+        if uav.on_pad:
+            if z > self._pad_top_m + LEFT_PAD_M:
+                uav.on_pad, uav.left_pad = False, True  # took off again for its goal
+            return
         if z > self._pad_top_m and z > 0.0:
             return  # nothing to touch: detect_contact's own first test, without the rover
-        rover = rover_now()
+        rover = self._rover_at()
+        # PX4 clamps the velocity to the surface on contact: score the one before it.
+        records = autopilot.contacts
+        fresh = len(records) > uav.contacts_seen
+        uav.contacts_seen = len(records)
+        velocity = np.array(records[-1].velocity_mps) if fresh else state.velocity_mps
         contact = detect_contact(
-            rover.t_s,
+            t_s,
             state.position_m,
-            state.velocity_mps,
+            velocity,
             rover,
             self.scenario.rover.pad_size_m,
             self.scenario.vehicle.max_touchdown_speed_mps,
             previous_z,
+            self.scenario.rover.body_size_m,
         )
-        leaving = uav.pipeline.mode in (FlightMode.TAKEOFF, FlightMode.GOAL)
-        if contact is not None and not leaving:
-            self._on_contact(uav, contact, rover)
-
-    def _on_contact(self, uav: EmulatedUav, contact: Contact, rover: RoverState) -> None:
-        result = uav.result
-        uav.trace.contact = contact
-        if result.touchdown_offset_m is None:
-            result.outcome = contact.kind.value
-            result.touchdown_offset_m = contact.offset_m
-            result.touchdown_error_m = contact.error_m
-            result.touchdown_rel_speed_mps = contact.rel_speed_mps
-            result.time_to_land_s = contact.t_s
-            result.landed = contact.kind is ContactKind.LANDED
-            if not result.landed:
-                result.reason = {
-                    ContactKind.HARD_LANDING: "touched the pad faster than the limit",
-                    ContactKind.HIT_ROVER: "hit the rover outside the pad",
-                    ContactKind.OFF_PAD: "touched the ground off the pad",
-                }.get(contact.kind, "")
-        if contact.kind is ContactKind.LANDED:
-            # The companion sees "landed" in its telemetry and reports LANDED; a UAV
-            # without a goal then holds the pad for good, as it would on a real rover.
-            uav.on_pad = True
-            uav.pad_offset_m = contact.offset_m
-            if uav.spec.id not in self.landed_order:
-                self.landed_order.append(uav.spec.id)
+        if contact is None:
+            return
+        flag = self._flag
+        self.referee.contact(
+            uav.spec.id,
+            contact,
+            rover,
+            autopilot_mode=autopilot.mode.mavsdk_name,
+            cleared_uav_id=None if flag is None else flag.cleared_uav_id,
+            leaving=uav.left_pad,
+        )
+        uav.trace_of.contact = contact
+        if uav.spec.id in self.referee.down:
+            uav.down = True
+            # Scoring the others needs the pad free, so it leaves the schedule (reported
+            # as DONE) — a simplification: a UAV wrecked on a real pad would block it.
+            self.link.report(uav.spec.id, UavPhase.DONE, t_s)
         else:
-            # A failed touchdown ends this UAV's run. Scoring the others needs the
-            # pad free, so it leaves the schedule (reported as DONE) — a simplification:
-            # a UAV wrecked on a real pad would block it.
-            uav.finished = True
-            self.link.report(uav.spec.id, UavPhase.DONE, contact.t_s)
+            uav.on_pad = True
 
-    def _update_separation(self) -> None:
-        airborne = [u for u in self.uavs if u.airborne]
-        for i, a in enumerate(airborne):
-            for b in airborne[i + 1 :]:
-                d = float(np.linalg.norm(a.airframe.state.position_m - b.airframe.state.position_m))
-                self.min_separation_m = min(self.min_separation_m, d)
-
-    def _done(self) -> bool:
-        for uav in self.uavs:
-            if uav.finished:
-                continue
-            if uav.result.touchdown_offset_m is None:
-                return False
-            if uav.spec.goal_m is not None and uav.pipeline.mode is not FlightMode.GOAL:
-                return False
-        return True
+    def _done(self, t_s: float) -> bool:
+        return all(u.settled(t_s) for u in self.uavs)
 
     def run(self) -> tuple[RunResult, RunTrace]:
         try:
@@ -400,28 +269,28 @@ class FastRun:
             t_s = step * dt
             rover = rover_next
             if step % steps_per_control == 0:
-                flag = self._landing_flag(rover)
+                flag = self._flag = self._landing_flag(rover)
                 for uav in self.uavs:
-                    if not uav.finished:
+                    if not uav.down:
                         self._control(uav, rover, flag)
-                self._update_separation()
+                self.referee.separation(
+                    t_s, {u.spec.id: u.autopilot.state.position_m for u in self.uavs if not u.down}
+                )
                 self.trace.t_s.append(t_s)
                 self.trace.rover_position_m.append(rover.position_m)
                 self.trace.rover_heading_rad.append(rover.heading_rad)
                 self.trace.landing_safe.append(flag.safe)
-                if self._done():
+                if self._done(t_s):
                     break
             step += 1
             rover_next_at = _RoverAt(self.rover_motion, step * dt)
-            for index, uav in enumerate(self.uavs):
-                self._physics(uav, index, rover_next_at, dt)
+            self._rover_at = rover_next_at
+            for uav in self.uavs:
+                self._physics(uav, step * dt, dt)
                 uav.capture(step * dt, rover_next_at)
             if (step % steps_per_control == 0) or step >= max_steps:
                 rover_next = rover_next_at()
-        for uav in self.uavs:
-            if uav.result.touchdown_offset_m is None and uav.result.outcome == "timeout":
-                limit = self.scenario.max_time_s
-                uav.result.reason = f"no touchdown within max_time_s = {limit:g} s"
+        ends = {u.spec.id: companion_end(u) for u in self.uavs}
         result = RunResult(
             scenario=self.scenario.name,
             mode="fast",
@@ -429,11 +298,22 @@ class FastRun:
             seed=self.scenario.seed,
             sim_time_s=round(t_s, 6),
             wall_time_s=time.perf_counter() - wall_start,
-            uavs=[u.result for u in self.uavs],
-            landing_order=list(self.landed_order),
-            min_separation_m=None if len(self.uavs) < 2 else self.min_separation_m,
+            uavs=self.referee.finish(ends, self.scenario.max_time_s),
+            landing_order=list(self.referee.landing_order),
+            min_separation_m=None if len(self.uavs) < 2 else self.referee.min_separation_m,
+            faults=self.scenario.faults.injected(),
         )
         return result, self.trace
+
+
+def companion_end(uav: EmulatedUav) -> CompanionEnd:
+    """How this UAV's companion ended, in the referee's terms."""
+    supervisor = uav.cycle.supervisor
+    reason = supervisor.reason.text
+    pipeline = uav.cycle.pipeline
+    if pipeline is not None and pipeline.automaton.abort_reason:
+        reason = f"landing aborted: {reason}"
+    return CompanionEnd(uav.engaged_ever, supervisor.engagement.value, reason)
 
 
 def run_fast(scenario: Scenario, estimator: str | None = None) -> tuple[RunResult, RunTrace]:

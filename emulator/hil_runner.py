@@ -3,21 +3,28 @@
 Nothing of the companion or the rover runs in this process. Here live only
 what stands in for the physical world: the rover's motion, one
 ``EmulatedPx4`` per UAV (a MAVLink system on loopback UDP where MAVSDK
-expects PX4), the pad as the surface those vehicles touch, and the scoring.
-Started as separate processes, exactly as on the vehicles:
+expects PX4), the pad as the surface those vehicles touch, the pilot at the
+field, and the referee. Started as separate processes, exactly as on the
+vehicles:
 
 * ``rover_link`` daemon, hearing the rover's state from here over the
-  HMAC-sealed UDP radio (``udp-state`` source) and broadcasting flag, queue
-  and rover state to the UAVs over the same radio;
-* one ``companion run`` per UAV, flying its vehicle through MAVSDK 4.
+  sealed UDP radio (``udp-state`` source) and broadcasting flag, queue and
+  rover state to the UAVs over the same radio (and to the referee's ear);
+* one ``companion run`` per UAV, idle until engaged, flying its vehicle
+  through MAVSDK 4.
 
-Configs are written from the scenario (``fast_runner.pipeline_config`` gives
-each companion the station, limits and goal fast mode uses) into a work
-directory, checked by the services' own validators as they start. Scoring is
-fast mode's: ``touchdown.detect_contact`` on the true state at every physics
-step, into the same ``RunResult``. Every child is stopped with SIGTERM (then
-SIGKILL after a grace period) on success, failure or Ctrl-C, and every socket
-here is closed before returning.
+The pilot (``HilPilot``) does what an operator does: once a companion
+streams, it flips that vehicle's RC switch to Offboard — the engage. Faults
+(``[faults]``) are injected at the real boundaries: the vehicle's RC and
+its MAVLink socket (pilot takeover, refusals, telemetry blackout), the
+camera stream (freeze, stop), the radio (a relay that loses, delays or silences
+datagrams: ``faults.udp_relay``) and the processes (companion and rover
+daemon killed with SIGKILL and restarted); ``rover_unsafe`` stops the
+rover's state feed to the daemon, which then says "unsafe". Scoring is fast mode's
+(``emulator.referee``) on the true state at every physics step, and each
+companion's own account of how it ended (its ``--stats-json``). Every child
+is stopped with SIGTERM (then SIGKILL after a grace period) on success,
+failure or Ctrl-C, and every socket here is closed before returning.
 """
 
 from __future__ import annotations
@@ -41,21 +48,45 @@ import numpy as np
 
 from companion.flight_log import FlightRecorder
 from companion.flight_log.live_view import LiveView
-from companion.messages import RoverState, VehicleTelemetry
+from companion.messages import CameraFrame, RoverState, VehicleTelemetry
+from companion.rover_client import RoverLinkState
 from emulator.camera_renderer import CameraRenderer
 from emulator.camera_stream import CameraStreamServer
-from emulator.fast_runner import pipeline_config, start_state
+from emulator.fast_uav import start_state
+from emulator.faults.udp_relay import LinkRelay
+from emulator.hil_configs import (
+    HOST,
+    ROVER_STATE_RATE_HZ,
+    HilLog,
+    companion_tables,
+    daemon_tables,
+    toml_text,
+)
 from emulator.loopback_ports import free_udp_port
-from emulator.mavlink_vehicle import EmulatedPx4, SurfaceSample
+from emulator.pad_surface import pad_or_ground
+from emulator.px4 import modes
+from emulator.px4.mavlink_link import EmulatedPx4
+from emulator.px4.world import SurfaceSample
 from emulator.quadrotor import PointMassQuadrotor
 from emulator.recorded_run import EMULATOR_MAP_ORIGIN
-from emulator.result import RunResult, UavResult
+from emulator.referee import CompanionEnd, Referee
+from emulator.result import RunResult
 from emulator.rover_motion import RoverMotion
 from emulator.scenario import Scenario, UavSpec
-from emulator.touchdown import Contact, ContactKind, detect_contact
+from emulator.touchdown import detect_contact
 from emulator.wind import WindField
 from rover_link.codec import ROVER_SEQ_BITS, RoverLinkCodec, SequenceCounter
 from rover_link.transports.udp_radio import UdpRadioTransport, UdpSettings
+
+__all__ = [
+    "HilError",
+    "HilLog",
+    "HilRun",
+    "companion_tables",
+    "daemon_tables",
+    "run_hil",
+    "toml_text",
+]
 
 log = logging.getLogger(__name__)
 
@@ -64,168 +95,62 @@ CAMERA_ESTIMATORS = ("cooperative", "vision")
 EMULATOR_SENDER_ID = 250
 """Radio sender id of the emulator's rover-state feed (the rover is 0, UAVs their ids)."""
 PHYSICS_RATE_HZ = 200.0
-ROVER_STATE_RATE_HZ = 50.0
 STOP_GRACE_S = 8.0
 START_GRACE_S = 30.0
 """Real time allowed, on top of the scenario's max_time_s, for processes to start."""
-HOST = "127.0.0.1"
+RESTART_AFTER_S = 2.0
+"""A killed process is started again this long after (systemd's RestartSec)."""
+SETTLE_S = 3.0
+"""Out of Offboard this long (and not being landed by PX4): nothing more will happen."""
+GROUNDED_AFTER_S = 20.0
+"""A vehicle the pilot could not engage within this long (real time) is grounded."""
+LEFT_PAD_M = 0.3
 
 
 class HilError(RuntimeError):
     """The hil run could not be set up (a process would not start, a port would not bind)."""
 
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return repr(float(value)) if isinstance(value, float) else str(value)
-
-
-def toml_text(tables: dict[str, dict[str, Any]]) -> str:
-    """A flat two-level TOML document (what both services' configs need)."""
-    lines = []
-    for name, table in tables.items():
-        lines.append(f"[{name}]")
-        lines.extend(f"{key} = {_toml_value(value)}" for key, value in table.items())
-        lines.append("")
-    return "\n".join(lines)
-
-
-@dataclass(frozen=True)
-class HilLog:
-    """``--log`` in hil: each companion writes ``uav<ID>_<UTC start>.mcap`` into ``folder``.
-
-    ``frame_rate_hz`` None keeps every frame (PNG), as ``--log-frame-rate all``.
-    """
-
-    folder: Path
-    frame_rate_hz: float | None = 5.0
-    max_size_mb: float | None = None
-
-    def table(self) -> dict[str, Any]:
-        table: dict[str, Any] = {
-            "folder": str(self.folder.resolve()),
-            "frame_rate_hz": "all" if self.frame_rate_hz is None else self.frame_rate_hz,
-        }
-        if self.max_size_mb is not None:
-            table["max_size_mb"] = self.max_size_mb
-        return table
-
-
-def companion_tables(
-    spec: UavSpec,
-    scenario: Scenario,
-    estimator: str,
-    mavlink_port: int,
-    radio_bind_port: int,
-    daemon_port: int,
-    key_hex: str,
-    camera_port: int | None,
-    log: HilLog | None = None,
-    live: tuple[str, int] | None = None,
-) -> dict[str, dict[str, Any]]:
-    """The service config an integrator would write for this UAV (see companion/examples/)."""
-    pc = pipeline_config(spec, scenario)
-    limits = pc.controller.limits
-    mission: dict[str, Any] = {
-        "uav_id": spec.id,
-        "estimator": estimator,
-        "station_behind_m": pc.station.behind_m,
-        "station_left_m": pc.station.left_m,
-        "station_height_m": pc.station.height_m,
-        "control_rate_hz": scenario.sim.control_rate_hz,
-    }
-    if pc.goal_m is not None:
-        mission["goal_m"] = list(pc.goal_m)
-    cam = scenario.camera
-    tables: dict[str, dict[str, Any]] = {
-        "vehicle": {
-            "connection_url": f"udpin://{HOST}:{mavlink_port}",
-            "system_id": spec.id,
-            "connect_timeout_s": 20.0,
-            "ready_timeout_s": 20.0,
-            "hover_thrust": limits.hover_thrust,
-            "max_tilt_deg": limits.max_tilt_deg,
-        },
-        "mission": mission,
-        "vision": {
-            "width_px": cam.width_px,
-            "height_px": cam.height_px,
-            "hfov_deg": cam.hfov_deg,
-            "tilt_deg": cam.tilt_deg,
-            "pad_height_m": scenario.rover.pad_height_m,
-            "pixel_noise_px": scenario.disturbance.pixel_noise_px,
-        },
-        "rover_link": {
-            "transport": "udp",
-            "bind": f"{HOST}:{radio_bind_port}",
-            "peers": [f"{HOST}:{daemon_port}"],
-            "key_hex": key_hex,
-            "max_age_s": 0.5,
-        },
-    }
-    if camera_port is not None:
-        tables["camera"] = {"kind": "emulator-stream", "host": HOST, "port": camera_port}
-    if log is not None:
-        tables["log"] = log.table()
-    if live is not None:  # each companion serves its own view, on the runner's port + its id
-        tables["live"] = {"enabled": True, "host": live[0], "port": live[1] + spec.id}
-    return tables
-
-
-def daemon_tables(
-    scenario: Scenario, state_port: int, daemon_port: int, uav_ports: list[int], key_hex: str
-) -> dict[str, dict[str, Any]]:
-    landing = scenario.landing
-    landing_table: dict[str, Any] = {
-        "policy": landing.policy,
-        "max_yaw_rate_dps": landing.max_yaw_rate_dps,
-        "max_accel_mps2": landing.max_accel_mps2,
-        "settle_s": landing.settle_s,
-        "heading_tolerance_deg": landing.heading_tolerance_deg,
-    }
-    if landing.headings_deg is not None:
-        landing_table["headings_deg"] = list(landing.headings_deg)
-    return {
-        "rover": {"source": "udp-state", "bind": f"{HOST}:{state_port}", "max_age_s": 0.5},
-        "landing": landing_table,
-        "queue": {
-            "uav_ids": [u.id for u in scenario.uavs],
-            "landing_timeout_s": scenario.max_time_s,
-        },
-        "link": {
-            "transport": "udp",
-            "bind": f"{HOST}:{daemon_port}",
-            "peers": [f"{HOST}:{p}" for p in uav_ports],
-            "key_hex": key_hex,
-            "max_age_s": 0.5,
-        },
-        "broadcast": {"rate_hz": ROVER_STATE_RATE_HZ},
-    }
-
-
 @dataclass
 class HilUav:
     spec: UavSpec
     vehicle: EmulatedPx4
-    result: UavResult
     process: asyncio.subprocess.Process | None = None
+    config_path: Path | None = None
     on_pad: bool = False
     left_pad: bool = False
-    finished: bool = False
     previous_z_m: float = 0.0
     stats_path: Path | None = None
-    log_path: Path | None = None
-    exit_status: int | None = None
-    contact: Contact | None = None
     contacts_seen: int = 0
     renderer: CameraRenderer | None = None
     camera: CameraStreamServer | None = None
+    last_frame: CameraFrame | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    pilot: HilPilot | None = None
+    out_of_offboard_since_s: float | None = None
+    ever_offboard: bool = False
+    restarting: bool = False
+
+
+@dataclass
+class HilPilot:
+    """The operator at the field: RC-engages once the companion streams; may take over."""
+
+    takeover_at_s: float | None = None
+    wants_engage: bool = True
+    took_over: bool = False
+    engages: int = 0
+
+    def act(self, t_s: float, vehicle: EmulatedPx4) -> None:
+        if self.takeover_at_s is not None and not self.took_over and t_s >= self.takeover_at_s:
+            self.took_over, self.wants_engage = True, False
+            vehicle.rc_mode_switch(modes.POSCTL)  # sticks centred: Position holds
+            log.info("pilot of UAV %d takes over at t=%.2f s", vehicle.system_id, t_s)
+            return
+        if self.wants_engage and vehicle.rc_mode_switch(modes.OFFBOARD):
+            self.wants_engage = False
+            self.engages += 1
+            log.info("pilot of UAV %d switches to Offboard at t=%.2f s", vehicle.system_id, t_s)
 
 
 class HilRun:
@@ -240,6 +165,7 @@ class HilRun:
         live: tuple[str, int] | None = None,
     ) -> None:
         self.scenario = scenario
+        self.faults = scenario.faults
         self.log = log
         self.live = live  # (host, port): the truth here, companion i on port + i
         self._truth: FlightRecorder | None = None
@@ -255,12 +181,17 @@ class HilRun:
         self.rover_seq = SequenceCounter(ROVER_SEQ_BITS)
         self.uavs: list[HilUav] = []
         self.daemon: asyncio.subprocess.Process | None = None
-        self.landing_order: list[int] = []
-        self.min_separation_m = math.inf
+        self._daemon_config: Path | None = None
+        self.referee = Referee([u.id for u in scenario.uavs], scenario.rover.body_size_m)
         self._t0 = 0.0
         self._rover: RoverState = self.motion.state_at(0.0)
         self._state_link: UdpRadioTransport | None = None
+        self._ear: UdpRadioTransport | None = None
+        self._heard = RoverLinkState(0.5, self.codec)
         self._processes: list[asyncio.subprocess.Process] = []
+        self._background: set[asyncio.Task[None]] = set()
+        self._done_faults: set[str] = set()
+        self._relays: list[LinkRelay] = []
 
     # ---------------------------------------------------------------- the world
 
@@ -270,20 +201,12 @@ class HilRun:
 
     def _surface(self, x_m: float, y_m: float, t_s: float) -> SurfaceSample:
         """The pad (a square on the rover at pad height) or the ground around it."""
-        rover = self._rover
-        dx, dy = x_m - rover.position_m[0], y_m - rover.position_m[1]
-        c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
-        fwd, left = c * dx + s * dy, -s * dx + c * dy
-        half = self.scenario.rover.pad_size_m / 2.0
-        if abs(fwd) <= half and abs(left) <= half:
-            w = rover.yaw_rate_radps
-            vx, vy, vz = rover.velocity_mps
-            return SurfaceSample(rover.position_m[2], (vx - w * dy, vy + w * dx, vz))
-        return SurfaceSample(0.0)
+        return pad_or_ground(self._rover, self.scenario.rover.pad_size_m, x_m, y_m)
 
     def _make_vehicle(self, spec: UavSpec, port: int, seed: np.random.SeedSequence) -> EmulatedPx4:
         airframe = PointMassQuadrotor(self.scenario.vehicle, start_state(spec, self._rover))
         wind = WindField(self.scenario.disturbance, np.random.default_rng(seed))
+        faults = self.faults if self.faults.applies_to(spec.id) else None
         return EmulatedPx4(
             spec.id,
             port,
@@ -292,21 +215,26 @@ class HilRun:
             wind=wind.step,
             clock=time.monotonic,
             self_stepping=False,
+            start_airborne=True,
+            start_mode=modes.POSCTL,  # the pilot flew it to its station
+            refuse_arming=faults is not None and faults.arming_refused,
+            refuse_offboard=faults is not None and faults.offboard_refused,
+            surface_top_m=self._rover.position_m[2] + 0.01,
         )
 
     def _score(self, uav: HilUav, t_s: float) -> None:
         state = uav.vehicle.state
         z = float(state.position_m[2])
         previous, uav.previous_z_m = uav.previous_z_m, z
-        if uav.finished:
+        if uav.spec.id in self.referee.down:
             return
         if uav.on_pad:
-            if z > self._rover.position_m[2] + 0.3:
+            if z > self._rover.position_m[2] + LEFT_PAD_M:
                 uav.on_pad, uav.left_pad = False, True  # took off again for its goal
             return
-        if uav.left_pad:
-            return  # only the first landing is scored, as in fast mode
-        # The vehicle clamps its velocity to the surface's on contact: score the one before.
+        if z > self._rover.position_m[2] and z > 0.0:
+            return
+        # The vehicle clamps its velocity to the surface on contact: score the one before.
         records = uav.vehicle.contacts
         fresh = len(records) > uav.contacts_seen
         uav.contacts_seen = len(records)
@@ -319,32 +247,26 @@ class HilRun:
             self.scenario.rover.pad_size_m,
             self.scenario.vehicle.max_touchdown_speed_mps,
             previous,
+            self.scenario.rover.body_size_m,
         )
         if contact is None:
             return
-        result = uav.result
-        uav.contact = contact
-        result.outcome = contact.kind.value
-        result.touchdown_offset_m = contact.offset_m
-        result.touchdown_error_m = contact.error_m
-        result.touchdown_rel_speed_mps = contact.rel_speed_mps
-        result.time_to_land_s = contact.t_s
-        result.landed = contact.kind is ContactKind.LANDED
-        if contact.kind in (ContactKind.LANDED, ContactKind.HARD_LANDING):
+        flag = self._heard.flag(time.monotonic())
+        self.referee.contact(
+            uav.spec.id,
+            contact,
+            self._rover,
+            autopilot_mode=uav.vehicle.mode.mavsdk_name,
+            cleared_uav_id=None if flag is None else flag.cleared_uav_id,
+            leaving=uav.left_pad,
+        )
+        if uav.spec.id not in self.referee.down:
             uav.on_pad = True
-            self.landing_order.append(uav.spec.id)
-            if contact.kind is ContactKind.HARD_LANDING:
-                result.reason = "touched the pad faster than the limit"
-        else:
-            uav.finished = True
-            result.reason = {
-                ContactKind.HIT_ROVER: "hit the rover outside the pad",
-                ContactKind.OFF_PAD: "touched the ground off the pad",
-            }.get(contact.kind, "")
+        result = self.referee.results[uav.spec.id]
         log.info(
             "uav %d: %s at t=%.2f s, error %.3f m",
             uav.spec.id,
-            contact.kind.value,
+            result.outcome,
             t_s,
             contact.error_m,
         )
@@ -358,15 +280,8 @@ class HilRun:
             for u in self.uavs
         }
 
-    def _separation(self) -> None:
-        airborne = [u for u in self.uavs if not u.on_pad and not u.finished]
-        for i, a in enumerate(airborne):
-            for b in airborne[i + 1 :]:
-                d = float(np.linalg.norm(a.vehicle.state.position_m - b.vehicle.state.position_m))
-                self.min_separation_m = min(self.min_separation_m, d)
-
     async def _world_loop(self, stop: asyncio.Event) -> None:
-        """Rover motion, vehicle physics, scoring at 200 Hz; rover state to the daemon at 50 Hz."""
+        """Rover motion, vehicle physics, pilot, faults, scoring at 200 Hz; rover state at 50 Hz."""
         assert self._state_link is not None
         loop = asyncio.get_running_loop()
         period = 1.0 / PHYSICS_RATE_HZ
@@ -379,15 +294,23 @@ class HilRun:
             for uav in self.uavs:
                 uav.vehicle.advance_to(time.monotonic())
                 self._score(uav, t)
-            self._separation()
+                self._follow(uav, t)
+            self.referee.separation(
+                t,
+                {u.spec.id: u.vehicle.state.position_m for u in self.uavs},
+            )
+            self._inject(t)
             if tick % state_every == 0:
                 if self._truth is not None:
                     self._truth.record_truth(t, rover=self._rover, uavs=self._true_telemetry(t))
-                frames = self.codec.encode_rover_state(self._rover, self.rover_seq.next())
-                with contextlib.suppress(Exception):
-                    await self._state_link.send_all(frames)
+                # rover_unsafe: the rover's own feed stops, and a daemon that cannot tell how
+                # its rover moves declares landing unsafe (its real unsafe path).
+                if not self.faults.rover_unsafe(t):
+                    frames = self.codec.encode_rover_state(self._rover, self.rover_seq.next())
+                    with contextlib.suppress(Exception):
+                        await self._state_link.send_all(frames)
             tick += 1
-            if self._done() or t > self.scenario.max_time_s:
+            if self._done(t) or t > self.scenario.max_time_s:
                 return
             wake += period
             delay = wake - loop.time()
@@ -395,50 +318,136 @@ class HilRun:
                 wake = loop.time()
             await asyncio.sleep(max(0.0, delay))
 
+    def _follow(self, uav: HilUav, t_s: float) -> None:
+        """The pilot acts; note when the vehicle left Offboard (the companion let go)."""
+        vehicle = uav.vehicle
+        if uav.pilot is not None and not uav.restarting:
+            uav.pilot.act(t_s, vehicle)
+        if vehicle.mode == modes.OFFBOARD:
+            uav.ever_offboard = True
+            uav.out_of_offboard_since_s = None
+        elif uav.out_of_offboard_since_s is None:
+            uav.out_of_offboard_since_s = t_s
+
+    def _due(self, name: str, at_s: float | None, t_s: float) -> bool:
+        """A fault that fires once, at ``at_s``."""
+        if at_s is None or t_s < at_s or name in self._done_faults:
+            return False
+        self._done_faults.add(name)
+        return True
+
+    def _inject(self, t_s: float) -> None:
+        f = self.faults
+        if self._due("telemetry_loss", f.telemetry_loss_at_s, t_s):
+            lasting = math.inf if f.telemetry_loss_for_s is None else f.telemetry_loss_for_s
+            for uav in self._faulted():
+                uav.vehicle.telemetry_blackout_until(time.monotonic() + lasting)
+        if self._due("companion_restart", f.companion_restart_at_s, t_s):
+            for uav in self._faulted():
+                self._spawn_later(self._restart_companion(uav))
+        if self._due("rover_restart", f.rover_restart_at_s, t_s):
+            self._spawn_later(self._restart_daemon())
+
+    def _link_faulty(self) -> bool:
+        f = self.faults
+        return f.link_loss > 0.0 or f.link_latency_s > 0.0 or f.link_silent_at_s is not None
+
+    def _faulted(self) -> list[HilUav]:
+        return [u for u in self.uavs if self.faults.applies_to(u.spec.id)]
+
+    def _spawn_later(self, work: Any) -> None:
+        task = asyncio.create_task(work)
+        self._background.add(task)
+        task.add_done_callback(self._background.discard)
+
+    async def _restart_companion(self, uav: HilUav) -> None:
+        """SIGKILL in flight, then systemd's restart: the new service starts idle."""
+        process = uav.process
+        assert process is not None and uav.config_path is not None
+        uav.restarting = True
+        with contextlib.suppress(ProcessLookupError):
+            process.kill()
+        await process.wait()
+        log.info("companion %d killed at t=%.2f s", uav.spec.id, self.now_s())
+        await asyncio.sleep(RESTART_AFTER_S)
+        uav.process = await self._start_companion(uav)
+        uav.restarting = False
+        if uav.pilot is not None and not uav.pilot.took_over:
+            uav.pilot.wants_engage = True  # the operator engages the new service again
+
+    async def _restart_daemon(self) -> None:
+        assert self.daemon is not None and self._daemon_config is not None
+        with contextlib.suppress(ProcessLookupError):
+            self.daemon.kill()
+        await self.daemon.wait()
+        log.info("rover daemon killed at t=%.2f s", self.now_s())
+        await asyncio.sleep(RESTART_AFTER_S)
+        self.daemon = await self._spawn(
+            "rover-daemon", "-m", "rover_link", "daemon", "--config", str(self._daemon_config)
+        )
+
     async def _camera_loop(self, uav: HilUav) -> None:
         """Render what the UAV's camera sees at its frame rate and serve it (vision in hil).
 
         Frames are stamped with their capture time on CLOCK_MONOTONIC, the clock
         every process on this machine shares; the companion converts to its own.
+        A frozen camera serves its last image again with a fresh stamp; a stopped
+        one serves nothing.
         """
         assert uav.renderer is not None and uav.camera is not None
         loop = asyncio.get_running_loop()
         period = 1.0 / self.scenario.camera.rate_hz
         wake = loop.time()
         while True:
-            s = uav.vehicle.state
-            frame = uav.renderer.render(
-                time.monotonic(), s.position_m, s.roll_rad, s.pitch_rad, s.yaw_rad, self._rover
-            )
-            if frame is not None:
-                uav.camera.publish(frame)
+            condition = self.faults.camera(uav.spec.id, self.now_s())
+            now = time.monotonic()
+            if condition == "frozen" and uav.last_frame is not None:
+                last = uav.last_frame
+                uav.camera.publish(CameraFrame(now, last.image_bgr, last.seq))
+            elif condition == "ok":
+                s = uav.vehicle.state
+                frame = uav.renderer.render(
+                    now, s.position_m, s.roll_rad, s.pitch_rad, s.yaw_rad, self._rover
+                )
+                if frame is not None:
+                    uav.camera.publish(frame)
+                    uav.last_frame = frame
             wake += period
             delay = wake - loop.time()
             if delay < -period:
                 wake = loop.time()
             await asyncio.sleep(max(0.0, delay))
 
-    def _done(self) -> bool:
-        for uav in self.uavs:
-            if uav.finished:
-                continue
-            if uav.result.touchdown_offset_m is None:
-                if uav.process is not None and uav.process.returncode is not None:
-                    uav.finished = True  # its companion gave up: no landing will come
-                    uav.result.reason = f"companion exited with status {uav.process.returncode}"
-                    continue
-                return False
-            # Let the companion finish by itself (disarmed on the pad, or at its goal).
-            if uav.process is not None and uav.process.returncode is None:
-                settled = uav.spec.goal_m is None and self.now_s() > uav.result.time_to_land_s + 8.0
-                if not settled:
-                    return False
-        return True
+    async def _ear_loop(self) -> None:
+        """The referee listens to the rover's broadcast like a UAV: whom it cleared, when."""
+        assert self._ear is not None
+        while True:
+            frame = await self._ear.recv(0.5)
+            if frame is not None:
+                self._heard.on_frame(frame, time.monotonic())
+
+    def _settled(self, uav: HilUav, t_s: float) -> bool:
+        """Nothing more will happen to this UAV's score (see the module docstring)."""
+        if uav.spec.id in self.referee.down:
+            return True
+        if uav.restarting:
+            return False
+        if not uav.ever_offboard or (uav.pilot is not None and uav.pilot.wants_engage):
+            return t_s > GROUNDED_AFTER_S and not uav.ever_offboard  # the pilot cannot engage
+        vehicle = uav.vehicle
+        if vehicle.mode == modes.OFFBOARD or uav.out_of_offboard_since_s is None:
+            return False
+        if vehicle.mode in (modes.AUTO_LAND, modes.AUTO_RTL) and not vehicle.landed:
+            return False  # PX4 is landing it
+        return t_s - uav.out_of_offboard_since_s >= SETTLE_S
+
+    def _done(self, t_s: float) -> bool:
+        return all(self._settled(u, t_s) for u in self.uavs)
 
     # ---------------------------------------------------------------- processes
 
     async def _spawn(self, name: str, *args: str) -> asyncio.subprocess.Process:
-        log_file = (self.workdir / f"{name}.log").open("wb")
+        log_file = (self.workdir / f"{name}.log").open("ab")
         try:
             process = await asyncio.create_subprocess_exec(
                 sys.executable,
@@ -451,6 +460,19 @@ class HilRun:
             log_file.close()
         self._processes.append(process)
         return process
+
+    async def _start_companion(self, uav: HilUav) -> asyncio.subprocess.Process:
+        assert uav.config_path is not None and uav.stats_path is not None
+        return await self._spawn(
+            f"companion-{uav.spec.id}",
+            "-m",
+            "companion",
+            "run",
+            "--config",
+            str(uav.config_path),
+            "--stats-json",
+            str(uav.stats_path),
+        )
 
     async def _stop_processes(self) -> None:
         alive = [p for p in self._processes if p.returncode is None]
@@ -476,37 +498,56 @@ class HilRun:
         seeds = np.random.SeedSequence(scenario.seed).spawn(len(scenario.uavs))
         mav_ports = [free_udp_port() for _ in scenario.uavs]
         radio_ports = [free_udp_port() for _ in scenario.uavs]
-        daemon_port, state_port = free_udp_port(), free_udp_port()
+        daemon_port, state_port, ear_port = free_udp_port(), free_udp_port(), free_udp_port()
+        # With link faults, each companion's radio goes through a relay that can fail.
+        to_uav_ports, to_rover_ports = list(radio_ports), [daemon_port] * len(radio_ports)
+        if self._link_faulty():
+            for i, (spec, radio_port) in enumerate(zip(scenario.uavs, radio_ports, strict=True)):
+                relay = LinkRelay(
+                    self.faults, self.now_s, (HOST, radio_port), (HOST, daemon_port), spec.id
+                )
+                to_uav_ports[i], to_rover_ports[i] = free_udp_port(), free_udp_port()
+                await relay.start(to_uav_ports[i], to_rover_ports[i])
+                self._relays.append(relay)
         world: asyncio.Task[None] | None = None
-        cameras: list[asyncio.Task[None]] = []
+        loops: list[asyncio.Task[None]] = []
+        key = bytes.fromhex(self.key_hex)
         try:
             self._state_link = await UdpRadioTransport.open(
                 UdpSettings(
                     bind=(HOST, 0),
                     peers=((HOST, state_port),),
-                    key=bytes.fromhex(self.key_hex),
+                    key=key,
                     sender_id=EMULATOR_SENDER_ID,
                 )
             )
-            daemon_toml = self.workdir / "rover.toml"
-            daemon_toml.write_text(
+            self._ear = await UdpRadioTransport.open(
+                UdpSettings(bind=(HOST, ear_port), peers=(), key=key, sender_id=EMULATOR_SENDER_ID)
+            )
+            self._daemon_config = self.workdir / "rover.toml"
+            self._daemon_config.write_text(
                 toml_text(
-                    daemon_tables(scenario, state_port, daemon_port, radio_ports, self.key_hex)
+                    daemon_tables(
+                        scenario,
+                        state_port,
+                        daemon_port,
+                        [*to_uav_ports, ear_port],
+                        self.key_hex,
+                        state_file=self.workdir / "rover-state.json",
+                    )
                 )
             )
             self.daemon = await self._spawn(
-                "rover-daemon",
-                "-m",
-                "rover_link",
-                "daemon",
-                "--config",
-                str(daemon_toml),
+                "rover-daemon", "-m", "rover_link", "daemon", "--config", str(self._daemon_config)
             )
-            for spec, mav_port, radio_port, seed in zip(
-                scenario.uavs, mav_ports, radio_ports, seeds, strict=True
+            for spec, mav_port, radio_port, rover_port, seed in zip(
+                scenario.uavs, mav_ports, radio_ports, to_rover_ports, seeds, strict=True
             ):
                 vehicle = self._make_vehicle(spec, mav_port, seed)
-                uav = HilUav(spec, vehicle, UavResult(id=spec.id))
+                takeover = (
+                    self.faults.pilot_takeover_at_s if self.faults.applies_to(spec.id) else None
+                )
+                uav = HilUav(spec, vehicle, pilot=HilPilot(takeover))
                 uav.previous_z_m = float(vehicle.state.position_m[2])
                 self.uavs.append(uav)
                 await vehicle.start()
@@ -521,31 +562,22 @@ class HilRun:
                     uav.camera = CameraStreamServer(HOST, 0)
                     await uav.camera.start()
                     camera_port = uav.camera.port
-                config = self.workdir / f"companion-{spec.id}.toml"
+                uav.config_path = self.workdir / f"companion-{spec.id}.toml"
                 tables = companion_tables(
                     spec,
                     scenario,
                     self.estimator,
                     mav_port,
                     radio_port,
-                    daemon_port,
+                    rover_port,
                     self.key_hex,
                     camera_port,
                     self.log,
                     self.live,
                 )
-                config.write_text(toml_text(tables))
+                uav.config_path.write_text(toml_text(tables))
                 uav.stats_path = self.workdir / f"companion-{spec.id}-stats.json"
-                uav.process = await self._spawn(
-                    f"companion-{spec.id}",
-                    "-m",
-                    "companion",
-                    "run",
-                    "--config",
-                    str(config),
-                    "--stats-json",
-                    str(uav.stats_path),
-                )
+                uav.process = await self._start_companion(uav)
             if self.log is not None or self.live is not None:
                 stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
                 if self.log is not None:
@@ -562,11 +594,12 @@ class HilRun:
                 )
             self._t0 = time.monotonic()  # the rover starts once every process is launched
             world = asyncio.create_task(self._world_loop(stop), name="hil-world")
-            cameras = [
+            loops = [
                 asyncio.create_task(self._camera_loop(u), name=f"hil-camera-{u.spec.id}")
                 for u in self.uavs
                 if u.camera is not None
             ]
+            loops.append(asyncio.create_task(self._ear_loop(), name="hil-referee-ear"))
             stopper = asyncio.create_task(stop.wait())
             await asyncio.wait([world, stopper], return_when=asyncio.FIRST_COMPLETED)
             stopper.cancel()
@@ -577,27 +610,48 @@ class HilRun:
                 world.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await world
-            for task in cameras:
+            for task in [*loops, *self._background]:
                 task.cancel()
-            await asyncio.gather(*cameras, return_exceptions=True)
+            await asyncio.gather(*loops, *self._background, return_exceptions=True)
             await self._stop_processes()
             for uav in self.uavs:
                 await uav.vehicle.stop()
                 if uav.camera is not None:
                     await uav.camera.stop()
-            if self._state_link is not None:
-                await self._state_link.close()
+            for link in (self._state_link, self._ear):
+                if link is not None:
+                    await link.close()
+            for relay in self._relays:
+                await relay.close()
             if self._truth is not None:
                 self._truth.close()
         sim_time = self.now_s()
         return self._result(sim_time, time.perf_counter() - wall_start)
 
+    def _companion_end(self, uav: HilUav, stats: dict[str, Any]) -> CompanionEnd:
+        """How the companion says it ended (its last process's stats), for the referee."""
+        engaged = uav.ever_offboard or bool(stats.get("engagements"))
+        state = str(stats.get("engagement", "engaged" if engaged else "idle"))
+        if uav.pilot is not None and uav.pilot.took_over:
+            state = "handed_over"
+        reason = str(stats.get("reason", ""))
+        if stats.get("abort_reason"):
+            reason = f"landing aborted: {reason}"
+        if uav.restarting or uav.process is None or uav.process.returncode not in (0, None):
+            reason = (
+                reason or f"companion exited with status {uav.process and uav.process.returncode}"
+            )
+        return CompanionEnd(engaged, state, reason)
+
     def _result(self, sim_time_s: float, wall_time_s: float) -> dict[str, Any]:
+        stats_of: dict[int, dict[str, Any]] = {}
         for uav in self.uavs:
-            if uav.result.touchdown_offset_m is None and not uav.result.reason:
-                uav.result.reason = (
-                    f"no touchdown within max_time_s = {self.scenario.max_time_s:g} s"
-                )
+            stats: dict[str, Any] = {}
+            if uav.stats_path is not None and uav.stats_path.exists():
+                with contextlib.suppress(ValueError, OSError):
+                    stats = json.loads(uav.stats_path.read_text())
+            stats_of[uav.spec.id] = stats
+        ends = {u.spec.id: self._companion_end(u, stats_of[u.spec.id]) for u in self.uavs}
         result = RunResult(
             scenario=self.scenario.name,
             mode="hil",
@@ -605,20 +659,20 @@ class HilRun:
             seed=self.scenario.seed,
             sim_time_s=round(sim_time_s, 3),
             wall_time_s=wall_time_s,
-            uavs=[u.result for u in self.uavs],
-            landing_order=list(self.landing_order),
-            min_separation_m=None if len(self.uavs) < 2 else self.min_separation_m,
+            uavs=self.referee.finish(ends, self.scenario.max_time_s),
+            landing_order=list(self.referee.landing_order),
+            min_separation_m=None if len(self.uavs) < 2 else self.referee.min_separation_m,
+            faults=self.faults.injected(),
         )
         out = result.to_json()
         p50s, p99s = [], []
         for uav, row in zip(self.uavs, out["uavs"], strict=True):
-            stats: dict[str, Any] = {}
-            if uav.stats_path is not None and uav.stats_path.exists():
-                stats = json.loads(uav.stats_path.read_text())
+            stats = stats_of[uav.spec.id]
             row["companion_exit_status"] = uav.process.returncode if uav.process else None
             row["setpoint_latency_p50_ms"] = stats.get("setpoint_latency_p50_ms")
             row["setpoint_latency_p99_ms"] = stats.get("setpoint_latency_p99_ms")
             row["setpoints_received"] = uav.vehicle.stats.setpoints
+            row["engagement"] = stats.get("engagement")
             if row["setpoint_latency_p50_ms"] is not None:
                 p50s.append(row["setpoint_latency_p50_ms"])
                 p99s.append(row["setpoint_latency_p99_ms"])

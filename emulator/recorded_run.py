@@ -4,8 +4,9 @@ Why a subclass and not a flag inside ``FastRun``: recording is an edge (it
 writes files), and the fast runner stays a pure function of its scenario.
 The two hooks it needs already exist in ``FastRun``:
 
-- each UAV's ``pipeline`` attribute, which is wrapped in a
-  ``RecordingPipeline`` (config once, then every cycle's inputs and outputs);
+- each UAV's ``cycle.new_pipeline`` factory, whose pipelines (one per
+  engagement) are wrapped in a ``RecordingPipeline`` (config once, then
+  every cycle's inputs and outputs);
 - ``_landing_flag(rover)``, called once per control cycle before any UAV
   steps, where the emulator's ground truth (the rover and every airframe as
   they really are) is recorded, on the same simulated clock as the cycles.
@@ -17,6 +18,7 @@ run's start, as ns in MCAP ``log_time``); the metadata says so.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from companion.flight_log import FlightRecorder, RecordingPipeline
@@ -24,8 +26,9 @@ from companion.flight_log.foxglove_view import MapOrigin
 from companion.flight_log.log_line_handler import transition_record
 from companion.flight_log.recorder import LogSink
 from companion.messages import LandingFlag, RoverState
-from companion.pipeline import CycleInputs, CycleOutputs
+from companion.pipeline import CycleInputs, CycleOutputs, LandingPipeline
 from emulator.fast_runner import CAMERA_ESTIMATORS, FastRun, RunTrace
+from emulator.fast_uav import EmulatedUav
 from emulator.mavlink_frames import GeodeticOrigin
 from emulator.result import RunResult
 from emulator.scenario import Scenario
@@ -69,7 +72,17 @@ class RecordedFastRun(FastRun):
         self.pace = pace
         self._wall_start_s: float | None = None
         for uav in self.uavs:
-            uav.pipeline = _FastRecordingPipeline(uav.pipeline, recorder)  # type: ignore[assignment]
+            uav.cycle.new_pipeline = self._recorded(uav)  # type: ignore[method-assign]
+
+    def _recorded(self, uav: EmulatedUav) -> Callable[[], LandingPipeline]:
+        """This UAV's pipeline factory, recording each pipeline (one per engagement)."""
+        new, cycle = uav.cycle.new_pipeline, uav.cycle
+
+        def recorded() -> LandingPipeline:
+            engagement = cycle.supervisor.engagements
+            return _FastRecordingPipeline(new(), self.recorder, engagement)  # type: ignore[return-value]
+
+        return recorded
 
     def _wait_for_wall_clock(self, t_s: float) -> None:
         if self.pace is None:
@@ -83,7 +96,7 @@ class RecordedFastRun(FastRun):
 
     def _landing_flag(self, rover: RoverState) -> LandingFlag:
         self._wait_for_wall_clock(rover.t_s)
-        truth = {u.spec.id: u.telemetry(rover.t_s) for u in self.uavs}
+        truth = {u.spec.id: u.autopilot.airframe.telemetry(rover.t_s) for u in self.uavs}
         self.recorder.record_truth(rover.t_s, rover=rover, uavs=truth)
         return super()._landing_flag(rover)
 

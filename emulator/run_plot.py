@@ -19,7 +19,19 @@ import numpy as np
 from emulator.fast_runner import RunTrace
 from emulator.result import RunResult
 
-MODE_LEVELS = {"hover_track": 0, "land": 1, "landed": 2, "takeoff": 3, "goal": 4, "aborted": 5}
+MODE_LEVELS = {
+    "idle": -1,
+    "hover_track": 0,
+    "land": 1,
+    "landed": 2,
+    "takeoff": 3,
+    "goal": 4,
+    "aborted": 5,
+    "released": 6,
+    "handed_over": 7,
+    "done": 8,
+}
+"""The automaton's modes while the companion flies; the supervisor's state otherwise."""
 
 
 def _heading_frame_errors(
@@ -113,7 +125,7 @@ def plot_run(result: RunResult, trace: RunTrace, out_path: str | Path) -> Path:
         ax_e.plot(t, across, color=colour, ls="--", label=f"{label} across")
         ax_v.plot(t, v_along, color=colour, label=label)
         ax_m.step(
-            t, [MODE_LEVELS.get(m, -1) for m in ut.mode], where="post", color=colour, label=label
+            t, [MODE_LEVELS.get(m, -2) for m in ut.mode], where="post", color=colour, label=label
         )
 
     ax_plan.set_aspect("equal", adjustable="datalim")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from emulator.faults.schedule import FaultSpec
 from emulator.realism.spec import RealismSpec
 
 Vec2 = tuple[float, float]
@@ -79,6 +80,9 @@ class RoverSpec:
     speed_profile: tuple[Vec2, ...] | None = None
     pad_height_m: float = 0.4
     pad_size_m: float = 1.0
+    body_size_m: Vec2 = (1.6, 1.2)
+    """The rover's solid body under the pad (length, width): touching it outside the pad
+    is ``hit_rover``. Its top is the pad's height; it is at least as large as the pad."""
 
 
 @dataclass(frozen=True)
@@ -171,5 +175,6 @@ class Scenario:
     vehicle: VehicleSpec = field(default_factory=VehicleSpec)
     sim: SimSpec = field(default_factory=SimSpec)
     realism: RealismSpec = field(default_factory=RealismSpec)
+    faults: FaultSpec = field(default_factory=FaultSpec)
     description: str = ""
     source_path: str = ""

@@ -12,11 +12,12 @@ import json
 import math
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import MISSING, dataclass, fields, replace
 from itertools import pairwise
 from pathlib import Path
 from typing import Any, TypeVar
 
+from emulator.faults.schedule import FaultSpec
 from emulator.realism import parse_realism
 from emulator.scenario import (
     CameraSpec,
@@ -95,19 +96,27 @@ def parse_scenario(data: Mapping[str, Any], source: str) -> Scenario:
     """Validate already-parsed TOML (campaigns edit the dict before this), naming ``source``."""
     top = _Table(data, "", source)
     top.allow_only(_TOP_KEYS)
+    # In file order, so the first problem named is the first a reader meets.
+    name = top.text("name", _REQUIRED, non_empty=True)
+    seed = top.integer("seed", 0, _AT_LEAST_0)
+    max_time_s = top.number("max_time_s", 120.0, _ABOVE_0)
+    estimator = top.choice("estimator", "vision", ESTIMATORS)
+    rover = _rover(top.table("rover", required=True))
+    uavs = _uavs(top)
     return Scenario(
-        name=top.text("name", _REQUIRED, non_empty=True),
-        seed=top.integer("seed", 0, _AT_LEAST_0),
-        max_time_s=top.number("max_time_s", 120.0, _ABOVE_0),
-        estimator=top.choice("estimator", "vision", ESTIMATORS),
-        rover=_rover(top.table("rover", required=True)),
-        uavs=_uavs(top),
+        name=name,
+        seed=seed,
+        max_time_s=max_time_s,
+        estimator=estimator,
+        rover=rover,
+        uavs=uavs,
         landing=_flat(LandingPolicySpec, top.table("landing"), _LANDING),
         camera=_flat(CameraSpec, top.table("camera"), _CAMERA),
         disturbance=_flat(DisturbanceSpec, top.table("disturbance"), _DISTURBANCE),
         vehicle=_flat(VehicleSpec, top.table("vehicle"), _VEHICLE),
         sim=_sim(top.table("sim")),
         realism=parse_realism(top.table("realism")),
+        faults=_faults(top.table("faults"), uavs),
         description=top.text("description", ""),
         source_path=source,
     )
@@ -127,6 +136,7 @@ _TOP_KEYS = (
     "vehicle",
     "sim",
     "realism",
+    "faults",
 )
 
 
@@ -414,7 +424,58 @@ _UAV: dict[str, _Reader] = {
 }
 
 
+_TIME = _num(_AT_LEAST_0)
+_DURATION = _num(_ABOVE_0)
+_FAULTS: dict[str, _Reader] = {
+    "camera_freeze_at_s": _TIME,
+    "camera_stop_at_s": _TIME,
+    "camera_resume_at_s": _TIME,
+    "link_loss": _num(_Range(0.0, 1.0, hi_open=True)),
+    "link_latency_s": _num(_Range(0.0, 5.0)),
+    "link_silent_at_s": _TIME,
+    "link_silent_for_s": _DURATION,
+    "telemetry_loss_at_s": _TIME,
+    "telemetry_loss_for_s": _DURATION,
+    "pilot_takeover_at_s": _TIME,
+    "offboard_refused": lambda t, name, default: t.flag(name, default),
+    "arming_refused": lambda t, name, default: t.flag(name, default),
+    "rover_unsafe_at_s": _TIME,
+    "rover_unsafe_for_s": _DURATION,
+    "rover_restart_at_s": _TIME,
+    "companion_restart_at_s": _TIME,
+    "replay_attack_at_s": _TIME,
+    "forge_as_rover_at_s": _TIME,
+    "uav": lambda t, name, default: t.numbers(name, default, (_Range(lo=1),), min_count=1),
+}
+
+
 # --- sections with rules across keys ------------------------------------------------------
+
+
+def _faults(t: _Table, uavs: tuple[UavSpec, ...]) -> FaultSpec:
+    """SPEC §5.5; ``uav`` must name UAVs of this scenario, a resume must follow its fault."""
+    spec = _flat(FaultSpec, t, _FAULTS)
+    ids = [u.id for u in uavs]
+    if spec.uav is not None:
+        for i, value in enumerate(spec.uav):
+            if value != int(value) or int(value) not in ids:
+                raise t.error(
+                    f"uav[{i}]", f"the id of a [[uav]] of this scenario ({ids})", f"{value:g}"
+                )
+        spec = replace(spec, uav=tuple(int(v) for v in spec.uav))
+    resume = spec.camera_resume_at_s
+    if resume is not None:
+        starts = [s for s in (spec.camera_freeze_at_s, spec.camera_stop_at_s) if s is not None]
+        if not starts or resume <= min(starts):
+            raise t.error(
+                "camera_resume_at_s",
+                "a time after camera_freeze_at_s or camera_stop_at_s",
+                f"{resume:g}",
+            )
+    for what in ("link_silent", "telemetry_loss", "rover_unsafe"):
+        if getattr(spec, f"{what}_for_s") is not None and getattr(spec, f"{what}_at_s") is None:
+            raise t.error(f"{what}_for_s", f"{what}_at_s to be given as well", "no start time")
+    return spec
 
 
 def _sim(t: _Table) -> SimSpec:
@@ -449,12 +510,22 @@ def _rover(t: _Table) -> RoverSpec:
     t.allow_only([f.name for f in fields(RoverSpec)])
     defaults = {f.name: _default_of(f) for f in fields(RoverSpec)}
     speed_mps, speed_profile = _rover_speed(t, defaults["speed_mps"])
+    pad_size_m = t.number("pad_size_m", defaults["pad_size_m"], _ABOVE_0)
+    body = t.numbers("body_size_m", None, (_ABOVE_0, _ABOVE_0))
+    if body is None:
+        length, width = defaults["body_size_m"]
+        body = (max(length, pad_size_m), max(width, pad_size_m))
+    elif min(body) < pad_size_m:
+        raise t.error(
+            "body_size_m", f"[length, width] each >= pad_size_m = {pad_size_m:g}", _show(list(body))
+        )
     return RoverSpec(
         path=_path(t.table("path", required=True, expected=_PATH_EXPECTED)),
         speed_mps=speed_mps,
         speed_profile=speed_profile,
         pad_height_m=t.number("pad_height_m", defaults["pad_height_m"], _AT_LEAST_0),
-        pad_size_m=t.number("pad_size_m", defaults["pad_size_m"], _ABOVE_0),
+        pad_size_m=pad_size_m,
+        body_size_m=(body[0], body[1]),
     )
 
 

@@ -4,8 +4,11 @@ A touchdown counts as a landing when the UAV's centre comes down through the
 pad's top surface inside the pad (pad frame: x forward, y left) with a speed
 relative to the pad of at most the vehicle's limit. Coming down through the
 pad too fast is a hard landing; reaching pad height outside the pad's
-outline but over the rover is hitting the rover; reaching the ground is
-landing off the pad. All three are failed landings.
+outline but inside the rover's body (a solid box under the pad, larger than
+it) is hitting the rover — from above or from the side, as when the rover
+drives into a UAV flying low; reaching the ground is landing off the pad.
+Whether a contact is a failure depends on who flew it there: the referee
+(``emulator.referee``) decides.
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ def detect_contact(
     pad_size_m: float,
     max_speed_mps: float,
     previous_z_m: float,
-    rover_footprint_m: float | None = None,
+    body_size_m: tuple[float, float] | None = None,
 ) -> Contact | None:
     """The contact this physics step ends in, if any (the UAV was airborne before it)."""
     z = float(position_m[2])
@@ -63,10 +66,10 @@ def detect_contact(
     offset = pad_frame_offset(position_m, rover)
     rel_speed = float(np.linalg.norm(np.subtract(velocity_mps, rover.velocity_mps)))
     half_pad = pad_size_m / 2.0
-    half_rover = (rover_footprint_m or pad_size_m) / 2.0
+    length, width = body_size_m or (pad_size_m, pad_size_m)
     pad_z = rover.position_m[2]
     on_pad = abs(offset[0]) <= half_pad and abs(offset[1]) <= half_pad
-    over_rover = abs(offset[0]) <= half_rover and abs(offset[1]) <= half_rover
+    over_rover = abs(offset[0]) <= length / 2.0 and abs(offset[1]) <= width / 2.0
     if z <= pad_z < previous_z_m and on_pad:
         kind = ContactKind.LANDED if rel_speed <= max_speed_mps else ContactKind.HARD_LANDING
         return Contact(kind, t_s, offset, rel_speed)

@@ -2,6 +2,7 @@
 
 from companion.landing.automaton import AutomatonConfig, LandingAutomaton
 from companion.messages import FlightMode, LandingFlag, TargetEstimate, VehicleTelemetry
+from companion.safety.fault_table import Condition
 
 
 def _telemetry(t, landed=False):
@@ -99,3 +100,34 @@ def test_a_target_lost_for_too_long_aborts_the_landing_with_the_reason():
     assert aborted is not None and aborted.to_mode is FlightMode.ABORTED
     assert a.abort_reason == "target lost for 10 s"
     assert a.update(_telemetry(12), _flag(12), _seen(12)) is None  # aborted stays aborted
+
+
+def _run_until_aborted(a, flag_at, estimate_at, until_s):
+    for t in range(int(until_s) + 1):
+        switched = a.update(_telemetry(t), flag_at(t), estimate_at(t))
+        if switched is not None and switched.to_mode is FlightMode.ABORTED:
+            return t
+    return None
+
+
+def test_a_silent_rover_ends_the_wait_after_rover_silent_abort_s():
+    a = LandingAutomaton(1, AutomatonConfig(rover_silent_abort_s=15.0))
+    # Heard at t = 0..4, then nothing: the abort comes 15 s after the last flag.
+    t = _run_until_aborted(a, lambda t: _flag(t, cleared=2) if t < 5 else None, _seen, 60)
+    assert t == 20
+    assert a.abort_condition is Condition.ROVER_LINK_SILENT_LONG
+    assert a.abort_reason == "no word from the rover for 15 s"
+
+
+def test_a_rover_unsafe_without_a_break_ends_the_wait_but_a_break_resets_it():
+    a = LandingAutomaton(1, AutomatonConfig(rover_unsafe_abort_s=30.0))
+    # Unsafe, one safe cycle at t = 20, unsafe again: 30 s counted from t = 21.
+    flags = lambda t: _flag(t, safe=(t == 20), cleared=2)  # noqa: E731
+    assert _run_until_aborted(a, flags, _seen, 100) == 51
+    assert a.abort_condition is Condition.ROVER_UNSAFE_LONG
+
+
+def test_waiting_is_bounded_by_max_wait_s():
+    a = LandingAutomaton(1, AutomatonConfig(max_wait_s=100.0))
+    assert _run_until_aborted(a, lambda t: _flag(t, cleared=2), _seen, 200) == 100
+    assert a.abort_condition is Condition.WAITED_TOO_LONG

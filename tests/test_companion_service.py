@@ -23,12 +23,12 @@ import pytest
 
 from companion.offboard.mavsdk_link import MavsdkVehicleLink
 from companion.service.config import ConfigError, load_service_config, parse_service_config
-from companion.service.flight_service import EXIT_FAILED, EXIT_OK, FlightService, service_clock
+from companion.service.flight_service import EXIT_OK, FlightService, service_clock
 from emulator.fast_runner import pipeline_config
 from emulator.hil_runner import companion_tables, toml_text
 from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_vehicle import EmulatedPx4
-from emulator.px4_modes import HOLD
+from emulator.px4.modes import HOLD, OFFBOARD, POSCTL
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
 from emulator.scenario import VehicleSpec
 from emulator.scenario_loader import load_scenario
@@ -79,8 +79,24 @@ def vehicle_at(port: int, z: float, **kwargs) -> EmulatedPx4:
     return EmulatedPx4(1, port, airframe, **kwargs)
 
 
-async def fly(port: int, stop: asyncio.Event, **watchdog) -> tuple[FlightService, int]:
-    config = parse_service_config(config_data(port, **watchdog), "test.toml", Path("."))
+def field_config_data(port: int, tmp_path: Path) -> dict:
+    """The shipped field config, with only its links moved to loopback (and a test key)."""
+    data = tomllib.loads((ROOT / "companion/examples/companion-px4-serial.toml").read_text())
+    key = tmp_path / "link.key"
+    key.write_text(KEY)
+    key.chmod(0o600)
+    data["vehicle"]["connection_url"] = f"udpin://127.0.0.1:{port}"
+    data["rover_link"].update(bind="127.0.0.1:0", peers=["127.0.0.1:9"], key_file=str(key))
+    data["rover_link"].pop("counter_file", None)
+    data.pop("log", None)  # the field log goes to /var/lib: not in a test
+    return data
+
+
+async def fly(
+    port: int, stop: asyncio.Event, data: dict | None = None, **watchdog
+) -> tuple[FlightService, int]:
+    data = data if data is not None else config_data(port, **watchdog)
+    config = parse_service_config(data, "test.toml", Path("."))
     clock = service_clock()
     link = MavsdkVehicleLink(config.vehicle.connection_url, expected_system_id=1, clock=clock)
     service = FlightService(config, link, rover=None, clock=clock)
@@ -151,28 +167,109 @@ def test_hil_companion_config_builds_the_pipeline_fast_mode_builds():
 # ------------------------------------------------------------------ flights
 
 
-@pytest.mark.asyncio
-@pytest.mark.timeout(60)
-async def test_offboard_refused_leaves_the_vehicle_in_hold_and_exits_1(caplog):
-    port = free_port()
-    caplog.set_level(logging.INFO, logger="companion.service")
-    async with vehicle_at(port, 10.0, refuse_offboard=True) as vehicle:
-        _, status = await fly(port, asyncio.Event())
-        assert vehicle.mode == HOLD and vehicle.armed
-    assert status == EXIT_FAILED
-    assert "offboard refused, vehicle left in autopilot Hold" in caplog.text
+async def pilot_engages(vehicle: EmulatedPx4, timeout_s: float = 20.0) -> None:
+    """The pilot flips the RC mode switch to Offboard once PX4 would accept it."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while not vehicle.rc_mode_switch(OFFBOARD):
+        assert loop.time() < deadline, "the companion never streamed a setpoint to engage on"
+        await asyncio.sleep(0.05)
+
+
+async def serve_for(port: int, seconds: float, **kwargs) -> tuple[FlightService, int]:
+    """Run the service for ``seconds`` after it is up, then SIGTERM-equivalent stop."""
+    stop = asyncio.Event()
+    asyncio.get_running_loop().call_later(seconds, stop.set)
+    return await fly(port, stop, **kwargs)
 
 
 @pytest.mark.asyncio
 @pytest.mark.timeout(60)
-async def test_arming_refused_on_the_ground_stays_disarmed_and_exits_1(caplog):
+async def test_on_the_field_config_next_to_a_landed_armable_vehicle_it_never_arms(tmp_path):
+    port = free_port()
+    async with vehicle_at(port, 0.0) as vehicle:
+        service, status = await serve_for(port, 5.0, data=field_config_data(port, tmp_path))
+        assert not vehicle.armed and vehicle.stats.setpoints == 0
+    assert status == EXIT_OK
+    assert service.supervisor.engagement.value == "idle"
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(60)
+async def test_on_the_field_config_next_to_a_vehicle_in_position_mode_it_does_not_engage(
+    tmp_path,
+):
+    port = free_port()
+    async with vehicle_at(port, 10.0, start_mode=POSCTL) as vehicle:
+        service, status = await serve_for(port, 5.0, data=field_config_data(port, tmp_path))
+        # It streams only the priming setpoint PX4 needs for the pilot's switch; PX4 ignores
+        # it outside Offboard, and nothing changes the pilot's mode, not even the shutdown.
+        assert vehicle.mode == POSCTL and vehicle.armed
+        assert vehicle.stats.setpoints > 0
+    assert status == EXIT_OK and service.supervisor.engagements == 0
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(90)
+async def test_after_a_pilot_takeover_it_sends_nothing_more_and_no_mode_on_shutdown(
+    caplog, tmp_path
+):
     port = free_port()
     caplog.set_level(logging.INFO, logger="companion.service")
-    async with vehicle_at(port, 0.0, refuse_arming=True) as vehicle:
-        _, status = await fly(port, asyncio.Event())
-        assert not vehicle.armed
-    assert status == EXIT_FAILED
-    assert "arming refused, staying disarmed on the ground" in caplog.text
+    stop = asyncio.Event()
+    async with vehicle_at(port, 10.0, start_mode=POSCTL) as vehicle:
+        counts: dict[str, int] = {}
+
+        async def pilot() -> None:
+            await pilot_engages(vehicle)
+            while vehicle.stats.setpoints < 150:  # the companion flies for a while
+                await asyncio.sleep(0.05)
+            assert vehicle.mode == OFFBOARD
+            vehicle.rc_mode_switch(POSCTL)  # the pilot takes over
+            await asyncio.sleep(2.0)  # PX4's heartbeat (1 Hz) tells the companion
+            counts["after"] = vehicle.stats.setpoints
+            await asyncio.sleep(3.0)
+            counts["later"] = vehicle.stats.setpoints
+            stop.set()
+
+        piloting = asyncio.create_task(pilot())
+        service, status = await fly(port, stop, field_config_data(port, tmp_path))
+        await piloting
+        assert vehicle.mode == POSCTL  # the shutdown did not take it from the pilot
+    assert status == EXIT_OK
+    assert counts["later"] == counts["after"], "setpoints kept coming after the takeover"
+    assert service.supervisor.engagement.value == "handed_over"
+    assert "let go for good" in caplog.text
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(60)
+async def test_a_restart_next_to_a_vehicle_still_in_offboard_does_not_fly_it():
+    port = free_port()
+    async with vehicle_at(port, 10.0, start_mode=OFFBOARD) as vehicle:
+        # PX4 in Offboard with no stream: its offboard-loss failsafe acts (COM_OF_LOSS_T);
+        # the restarted companion must not feed it a fresh stream first.
+        service, status = await serve_for(port, 4.0)
+        assert vehicle.mode != OFFBOARD
+    assert status == EXIT_OK and service.supervisor.engagements == 0
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(60)
+async def test_offboard_refused_leaves_the_pilot_in_charge(caplog):
+    port = free_port()
+    async with vehicle_at(port, 10.0, start_mode=POSCTL, refuse_offboard=True) as vehicle:
+
+        async def pilot_tries() -> None:
+            for _ in range(40):
+                assert not vehicle.rc_mode_switch(OFFBOARD)
+                await asyncio.sleep(0.1)
+
+        trying = asyncio.create_task(pilot_tries())
+        service, status = await serve_for(port, 5.0)
+        await trying
+        assert vehicle.mode == POSCTL
+    assert status == EXIT_OK and service.supervisor.engagements == 0
 
 
 class StallingEstimator:
@@ -207,8 +304,9 @@ async def test_stalled_pipeline_flies_hold_climb_starves_systemd_then_px4_hold(
     port = free_port()
     stalled_thrusts: list[float] = []
     messages: list[str] = []
+    stallers: list[StallingEstimator] = []
     try:
-        async with vehicle_at(port, 10.0) as vehicle:
+        async with vehicle_at(port, 10.0, start_mode=POSCTL) as vehicle:
             config = parse_service_config(
                 config_data(port, hold_timeout_s=1.5), "test.toml", Path(".")
             )
@@ -217,48 +315,88 @@ async def test_stalled_pipeline_flies_hold_climb_starves_systemd_then_px4_hold(
                 config.vehicle.connection_url, expected_system_id=1, clock=clock
             )
             service = FlightService(config, link, rover=None, health=ServiceHealth(), clock=clock)
-            stalling = StallingEstimator(service.pipeline.estimator, healthy_cycles=50)
-            service.pipeline.estimator = stalling
-            task = asyncio.create_task(service.run(asyncio.Event()))
+            new_pipeline = service.cycle.new_pipeline
+
+            def stalling_pipeline():
+                pipeline = new_pipeline()
+                stallers.append(StallingEstimator(pipeline.estimator, healthy_cycles=50))
+                pipeline.estimator = stallers[-1]
+                return pipeline
+
+            service.cycle.new_pipeline = stalling_pipeline
+            stop = asyncio.Event()
+            task = asyncio.create_task(service.run(stop))
+            await pilot_engages(vehicle)
             try:
-                while not task.done():
+                while vehicle.mode != HOLD:
+                    assert not task.done()
                     await asyncio.sleep(0.05)
                     sp = vehicle.offboard_setpoint
-                    if stalling.calls > stalling.healthy_cycles and sp is not None:
+                    if stallers and stallers[0].calls > 50 and sp is not None:
                         stalled_thrusts.append(sp.thrust)
                     while True:
                         try:
                             messages.append(notify.recv(4096).decode())
                         except BlockingIOError:
                             break
+                stop.set()
                 status = await asyncio.wait_for(task, 30.0)
             finally:
-                stalling.release.set()
+                for staller in stallers:
+                    staller.release.set()
                 await link.close()
             assert vehicle.mode == HOLD
     finally:
         notify.close()
-    assert status == EXIT_FAILED
+    assert status == EXIT_OK
     assert messages[0].startswith("READY=1")
-    assert messages[-1] == "STOPPING=1"
-    stall = next(i for i, m in enumerate(messages) if "hold_climb" in m)
+    stall = next(i for i, m in enumerate(messages) if "pipeline stalled" in m)
     assert any(m.startswith("WATCHDOG=1") for m in messages[:stall])
     assert not any(m.startswith("WATCHDOG=1") for m in messages[stall:])
     # Not the stale pipeline command: level at more than hover thrust, then PX4 Hold.
     assert stalled_thrusts and stalled_thrusts[-1] == pytest.approx(HOVER + 0.04, abs=1e-4)
-    assert "pipeline stalled" in caplog.text and "handing the vehicle to PX4 Hold" in caplog.text
+    assert "pipeline stalled" in caplog.text and "PX4 Hold" in caplog.text
+    assert service.supervisor.engagement.value == "released"
 
 
 @pytest.mark.asyncio
 @pytest.mark.timeout(60)
-async def test_stop_request_leaves_offboard_into_px4_hold_and_exits_0(caplog):
+async def test_stale_telemetry_hands_the_vehicle_to_px4_hold(caplog):
     port = free_port()
     caplog.set_level(logging.INFO, logger="companion.service")
     stop = asyncio.Event()
-    async with vehicle_at(port, 10.0) as vehicle:
+    async with vehicle_at(port, 10.0, start_mode=POSCTL) as vehicle:
+
+        async def blackout() -> None:
+            await pilot_engages(vehicle)
+            while vehicle.stats.setpoints < 100:
+                await asyncio.sleep(0.05)
+            vehicle.telemetry_blackout_until(vehicle.now() + 1.5)
+            while vehicle.mode != HOLD:
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(1.0)
+            stop.set()
+
+        task = asyncio.create_task(blackout())
+        service, status = await fly(port, stop)
+        await task
+        assert vehicle.mode == HOLD
+    assert status == EXIT_OK
+    assert "telemetry" in service.supervisor.reason.text
+    assert service.supervisor.engagement.value == "released"
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(60)
+async def test_stop_request_while_flying_leaves_offboard_into_px4_hold(caplog):
+    port = free_port()
+    caplog.set_level(logging.INFO, logger="companion.service")
+    stop = asyncio.Event()
+    async with vehicle_at(port, 10.0, start_mode=POSCTL) as vehicle:
 
         async def stop_once_flying() -> None:
-            while vehicle.stats.setpoints < 100:
+            await pilot_engages(vehicle)
+            while vehicle.stats.setpoints < 150:
                 await asyncio.sleep(0.05)
             stop.set()
 
@@ -268,4 +406,4 @@ async def test_stop_request_leaves_offboard_into_px4_hold_and_exits_0(caplog):
         assert vehicle.mode == HOLD
     assert status == EXIT_OK
     assert service.setpoints_sent > 50
-    assert "airborne: handed to PX4 Hold" in caplog.text
+    assert "leaving while flying: hold" in caplog.text

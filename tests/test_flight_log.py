@@ -296,7 +296,8 @@ def test_frames_are_kept_at_the_configured_rate_on_their_own_channel(tmp_path):
     recorder = FlightRecorder(path, clock_description="sim", frame_rate_hz=5.0)
     run = RecordedFastRun(load_scenario(SINGLE_UAV), recorder, "truth")
     for uav in run.uavs:
-        uav.pipeline = WithCamera(uav.pipeline)
+        new = uav.cycle.new_pipeline
+        uav.cycle.new_pipeline = lambda new=new: WithCamera(new())
     run.run()
     recorder.close()
     log = FlightLog(path)

@@ -252,23 +252,28 @@ async def test_a_companion_killed_with_sigkill_mid_flight_leaves_a_log_that_repl
     import os
     import signal
 
-    from test_companion_service import free_port, vehicle_at
+    from test_companion_service import POSCTL, free_port, pilot_engages, vehicle_at
 
     port = free_port()
     config = _service_config(tmp_path, port)
-    async with vehicle_at(port, 10.0) as vehicle:
+    async with vehicle_at(port, 10.0, start_mode=POSCTL) as vehicle:
         child = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "companion", "run", "--config", str(config),
             stdout=asyncio.subprocess.DEVNULL,
             stderr=asyncio.subprocess.PIPE,
         )  # fmt: skip
         try:
+            await pilot_engages(vehicle, 40.0)
+            # PX4's heartbeat (1 Hz) tells the companion it is engaged: from then on every
+            # setpoint the vehicle gets is a logged pipeline cycle.
+            await asyncio.sleep(1.2)
+            engaged_at = vehicle.stats.setpoints
             loop = asyncio.get_running_loop()
             deadline = loop.time() + 60
-            while vehicle.stats.setpoints < 150 and child.returncode is None:
+            while vehicle.stats.setpoints < engaged_at + 150 and child.returncode is None:
                 assert loop.time() < deadline, "the companion never flew"
                 await asyncio.sleep(0.02)
-            sent_before_kill = vehicle.stats.setpoints
+            sent_before_kill = vehicle.stats.setpoints - engaged_at
             os.kill(child.pid, signal.SIGKILL)
             await child.wait()
         finally:
@@ -281,8 +286,9 @@ async def test_a_companion_killed_with_sigkill_mid_flight_leaves_a_log_that_repl
     assert not log.complete and log.metadata["clock"].startswith("monotonic:")
     logged = list(log.messages({"setpoint"}))
     print(f"SIGKILL after {sent_before_kill} setpoints at the vehicle: {len(logged)} logged")
-    # Flushed every 0.2 s at 50 Hz: at most ~10 cycles (plus one chunk) are lost.
-    assert sent_before_kill - 25 <= len(logged) <= sent_before_kill + 5
+    # Flushed every 0.2 s at 50 Hz: at most ~10 cycles (plus one chunk) are lost; the
+    # log also holds the cycles flown before the heartbeat reached the test (<= 1.2 s).
+    assert sent_before_kill - 25 <= len(logged) <= sent_before_kill + 5 + 60
     report = replay(log_path)
     assert report.identical and report.setpoints_compared == len(logged)
 
@@ -292,7 +298,7 @@ async def test_a_companion_killed_with_sigkill_mid_flight_leaves_a_log_that_repl
 async def test_a_service_stopped_cleanly_finishes_its_log_which_replays_identically(tmp_path):
     import asyncio
 
-    from test_companion_service import free_port, vehicle_at
+    from test_companion_service import POSCTL, free_port, pilot_engages, vehicle_at
 
     from companion.offboard.mavsdk_link import MavsdkVehicleLink
     from companion.service.config import load_service_config
@@ -301,9 +307,10 @@ async def test_a_service_stopped_cleanly_finishes_its_log_which_replays_identica
     port = free_port()
     config = load_service_config(_service_config(tmp_path, port))
     stop = asyncio.Event()
-    async with vehicle_at(port, 10.0) as vehicle:
+    async with vehicle_at(port, 10.0, start_mode=POSCTL) as vehicle:
 
         async def stop_once_flying() -> None:
+            await pilot_engages(vehicle)
             while vehicle.stats.setpoints < 100:
                 await asyncio.sleep(0.05)
             stop.set()

@@ -79,7 +79,9 @@ def test_a_changed_controller_weight_is_reported_with_where_it_diverged(landing_
     assert report.setpoints_max_abs_diff > 0.0
     first = report.first_divergence
     assert first is not None and first.what == "setpoint"
-    assert report.to_json()["first_divergence_t_s"] == first.t_s == 0.0  # Q(X) acts at once
+    # Q(X) acts at once: on the first cycle of the engagement (the pilot's switch at 0.04 s).
+    assert first.cycle == 0
+    assert report.to_json()["first_divergence_t_s"] == first.t_s < 0.1
     assert first.recorded != first.replayed
     fields = report.field_max_abs_diff
     assert fields["t_s"] == 0.0  # same cycles, same stamps
@@ -147,7 +149,9 @@ def _run_with_config(run, scenario, recorder, config) -> None:
 
     RecordedFastRun.__init__(run, scenario, recorder, "truth")
     for uav in run.uavs:
-        uav.pipeline = RecordingPipeline(LandingPipeline(config, TruthEstimator()), recorder)
+        uav.cycle.new_pipeline = lambda: RecordingPipeline(
+            LandingPipeline(config, TruthEstimator()), recorder
+        )
     assert run.run()[0].success
 
 

@@ -84,9 +84,12 @@ def test_a_target_lost_for_good_aborts_the_landing_and_says_why():
     result, trace = _BlindedRun(scenario, 2.0, 1e9).run()
     uav = result.uavs[0]
     assert not result.success and not uav.landed
-    assert uav.outcome == "aborted"
-    assert uav.reason == "landing aborted: target lost for 10 s"
+    assert uav.outcome == "aborted" and not uav.unsafe and result.unsafe == 0
+    # The abort ends somewhere defined: PX4 Land at the rally point, clear of the rover.
+    assert uav.reason.startswith("landing aborted: target lost for 10 s")
+    assert "PX4 Land" in uav.reason
     data = result.to_json()["uavs"][0]
     assert data["outcome"] == "aborted" and "target lost" in data["reason"]
     assert trace.uavs[1].transitions[-1].to_mode is FlightMode.ABORTED
-    assert result.sim_time_s < 20.0  # the run ends with the abort, not at max_time_s
+    assert trace.uavs[1].contact is not None  # down in the field, under PX4 Land
+    assert result.sim_time_s < 60.0  # the run ends when PX4 has landed it, not at max_time_s

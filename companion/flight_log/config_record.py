@@ -20,3 +20,6 @@ class ConfigRecord:
     uav_id: int
     estimator: str
     pipeline: PipelineConfig
+    engagement: int = 1
+    """Which engagement of the companion this pipeline flew (each starts a fresh one); a
+    segment's repeat of the config keeps the number, so replay restarts only on a new one."""

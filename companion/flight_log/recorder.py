@@ -236,9 +236,13 @@ class FlightRecorder:
                 sink.boundary()
 
     @_never_raises
-    def record_config(self, uav_id: int, config: PipelineConfig, *, estimator: str) -> None:
+    def record_config(
+        self, uav_id: int, config: PipelineConfig, *, estimator: str, engagement: int = 1
+    ) -> None:
         """How this UAV's pipeline is built (``estimator``: its estimator's ``source``)."""
-        record = ConfigRecord(uav_id=uav_id, estimator=estimator, pipeline=config)
+        record = ConfigRecord(
+            uav_id=uav_id, estimator=estimator, pipeline=config, engagement=engagement
+        )
         self._configs[uav_id] = record
         if self._clock is not None:
             self._stamp(0.0)

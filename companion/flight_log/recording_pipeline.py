@@ -15,11 +15,15 @@ from companion.pipeline import CycleInputs, CycleOutputs, LandingPipeline
 
 
 class RecordingPipeline:
-    def __init__(self, pipeline: LandingPipeline, recorder: FlightRecorder) -> None:
+    def __init__(
+        self, pipeline: LandingPipeline, recorder: FlightRecorder, engagement: int = 1
+    ) -> None:
         self.pipeline = pipeline
         self.recorder = recorder
         config = pipeline.config
-        recorder.record_config(config.uav_id, config, estimator=pipeline.estimator.source)
+        recorder.record_config(
+            config.uav_id, config, estimator=pipeline.estimator.source, engagement=engagement
+        )
 
     def step(self, inputs: CycleInputs) -> CycleOutputs:
         outputs = self.pipeline.step(inputs)

@@ -279,9 +279,15 @@ class _UavReplayer:
     """Drives one UAV's rebuilt pipeline and keeps the score."""
 
     def __init__(self, record: ConfigRecord, factory: PipelineFactory, vision_input: str) -> None:
-        self.pipeline = factory(record)
         self.score = UavReplay(record.uav_id, record.estimator, vision_input)
+        self.vision_input = vision_input
+        self.restart(record, factory)
+
+    def restart(self, record: ConfigRecord, factory: PipelineFactory) -> None:
+        """A fresh pipeline, as the companion starts one for every engagement; the score goes on."""
+        self.pipeline = factory(record)
         self.detections: RecordedDetections | None = None
+        vision_input = self.vision_input
         estimator = self.pipeline.estimator
         if vision_input == "detections" and hasattr(estimator, "detector"):
             self.detections = RecordedDetections()
@@ -375,7 +381,15 @@ def replay(
             uav_id = item.channel.uav_id
             assert uav_id is not None
             if item.channel.kind == CONFIG:
-                configs.setdefault(uav_id, item.message)
+                known = configs.get(uav_id)
+                if known is not None and item.message.engagement != known.engagement:
+                    # A new engagement: the companion built a fresh pipeline here.
+                    if uav_id in open_cycles:
+                        finish(uav_id, open_cycles.pop(uav_id))
+                    if uav_id in replayers:
+                        replayers[uav_id].restart(item.message, factory)
+                if known is None or item.message.engagement != known.engagement:
+                    configs[uav_id] = item.message
                 continue
             cycle = open_cycles.get(uav_id)
             if cycle is None or cycle.seq != item.sequence:

@@ -65,6 +65,9 @@ class MavsdkVehicleLink(VehicleLink):
         self.flight_mode = ""
         self._telemetry: VehicleTelemetry | None = None
         self._pending: set[asyncio.Future[Any]] = set()
+        # One offboard call at a time: destroying the plugin while a set_attitude runs in
+        # the executor would free what the C call still uses.
+        self._offboard_lock = asyncio.Lock()
 
     # -- connection ---------------------------------------------------------------------------
 
@@ -173,6 +176,7 @@ class MavsdkVehicleLink(VehicleLink):
 
     def _on_mode(self, mode: Any) -> None:
         self.flight_mode = getattr(mode, "name", str(mode))
+        self._compose()
 
     def _compose(self) -> None:
         if self._position is None or self._attitude is None or self._velocity is None:
@@ -188,6 +192,7 @@ class MavsdkVehicleLink(VehicleLink):
             yaw_rad=yaw,
             armed=self.armed,
             landed=self.landed,
+            flight_mode=self.flight_mode,
         )
 
     def latest_telemetry(self) -> VehicleTelemetry | None:
@@ -258,21 +263,41 @@ class MavsdkVehicleLink(VehicleLink):
         return Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust)
 
     async def start_offboard(self, initial: AttitudeSetpoint) -> None:
-        offboard = self._offboard()
         # PX4 accepts offboard only once a setpoint *stream* is up (> 2 Hz, two in a row):
         # prime it for a moment first, as PX4's offboard guide asks.
         for _ in range(OFFBOARD_PRIME_SETPOINTS):
             await self.send_setpoint(initial)
             await asyncio.sleep(OFFBOARD_PRIME_PERIOD_S)
-        await self._command("start offboard", offboard.start)
+        await self.request_offboard()
+
+    async def request_offboard(self) -> None:
+        async with self._offboard_lock:
+            await self._command("start offboard", self._offboard().start)
 
     async def send_setpoint(self, setpoint: AttitudeSetpoint) -> None:
         message = self._attitude_message(setpoint)
-        offboard = self._offboard()
-        await self._command("send attitude setpoint", lambda: offboard.set_attitude(message))
+        async with self._offboard_lock:
+            offboard = self._offboard()
+            await self._command("send attitude setpoint", lambda: offboard.set_attitude(message))
+
+    async def stop_setpoints(self) -> None:
+        """Destroy MAVSDK's offboard plugin: its 20 Hz re-sending stops, no command is sent.
+
+        ``offboard.stop()`` would also stop it, but by switching PX4 to Hold — which
+        after a pilot takeover takes the vehicle away from the pilot. Seen with MAVSDK
+        4.1: after ``destroy()`` not one more SET_ATTITUDE_TARGET leaves, and a new
+        plugin streams again on its first ``set_attitude``.
+        """
+        async with self._offboard_lock:
+            plugin = getattr(self, "_offboard_plugin", None)
+            if plugin is None:
+                return
+            del self._offboard_plugin
+            await asyncio.get_running_loop().run_in_executor(None, plugin.destroy)
 
     async def hold(self) -> None:
-        await self._command("stop offboard (hold)", self._offboard().stop)
+        async with self._offboard_lock:
+            await self._command("stop offboard (hold)", self._offboard().stop)
 
     async def land(self) -> None:
         await self._command("land", self._action().land)

@@ -42,10 +42,20 @@ class VehicleLink(ABC):
         """Autopilot take-off to ``altitude_m`` above home; returns once there."""
 
     @abstractmethod
-    async def start_offboard(self, initial: AttitudeSetpoint) -> None: ...
+    async def start_offboard(self, initial: AttitudeSetpoint) -> None:
+        """Prime a setpoint stream with ``initial``, then ask for Offboard."""
 
     @abstractmethod
-    async def send_setpoint(self, setpoint: AttitudeSetpoint) -> None: ...
+    async def request_offboard(self) -> None:
+        """Ask for Offboard now (the setpoint stream is already up)."""
+
+    @abstractmethod
+    async def send_setpoint(self, setpoint: AttitudeSetpoint) -> None:
+        """Stream this setpoint (the link keeps re-sending it until the next one)."""
+
+    @abstractmethod
+    async def stop_setpoints(self) -> None:
+        """Stop streaming at once, with no mode or arm command: the companion lets go."""
 
     @abstractmethod
     async def hold(self) -> None:

@@ -10,7 +10,7 @@ The actions, from the least to the most drastic:
 
 * ``ABORT_DESCENT``: the automaton leaves LAND for HOVER_TRACK and climbs
   back — unless below ``commit_height_m`` over the pad, where finishing the
-  descent is safer than turning back (``FINISH_DESCENT``).
+  descent is safer than turning back (each row's timing says so).
 * ``HOLD_CLIMB``: the companion's own level, slightly-above-hover setpoint,
   generated without the stalled part; bounded in time.
 * ``LAND_CLEAR``: the automaton's ABORTED mode flies to the rally point (a
@@ -35,7 +35,6 @@ class Action(enum.Enum):
     STAY_IDLE = "stay idle"
     STAY_ON_PAD = "stay on the pad"
     ABORT_DESCENT = "abort the descent"
-    FINISH_DESCENT = "finish the committed descent"
     HOLD_CLIMB = "hold and climb"
     LAND_CLEAR = "land clear of the rover"
     AUTOPILOT_HOLD = "PX4 Hold"
@@ -171,7 +170,7 @@ FAULT_TABLE: tuple[Rule, ...] = (
         Condition.TARGET_LOST,
         Action.ABORT_DESCENT,
         "fix older than lost_in_land_s (0.6 s) above final_height_m (0.5 m); "
-        "below it FINISH_DESCENT",
+        "below it the descent is finished",
         "landing.automaton",
     ),
     Rule(
@@ -183,7 +182,7 @@ FAULT_TABLE: tuple[Rule, ...] = (
     Rule(
         Condition.ROVER_LINK_SILENT,
         Action.ABORT_DESCENT,
-        "flag older than rover_link.max_age_s (0.5 s); below commit_height_m FINISH_DESCENT",
+        "flag older than rover_link.max_age_s (0.5 s); below commit_height_m it is finished",
         "landing.automaton",
     ),
     Rule(
@@ -195,7 +194,7 @@ FAULT_TABLE: tuple[Rule, ...] = (
     Rule(
         Condition.ROVER_UNSAFE,
         Action.ABORT_DESCENT,
-        "at the flag; below commit_height_m FINISH_DESCENT",
+        "at the flag; below commit_height_m it is finished",
         "landing.automaton",
     ),
     Rule(

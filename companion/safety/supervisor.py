@@ -163,7 +163,8 @@ class FlightSupervisor:
         self._landed_since_s: float | None = None
         self._aborted_since_s: float | None = None
         self._disarm_tried = False
-        self._last_telemetry: VehicleTelemetry | None = None
+        self._holding = False
+        self.last_telemetry: VehicleTelemetry | None = None
         self.events: list[str] = []
 
     # ------------------------------------------------------------------ state
@@ -207,7 +208,7 @@ class FlightSupervisor:
         rover_edge = self._rover_engage_edge(flag)
         fresh = telemetry is not None and not self._stale(ages)
         if telemetry is not None:
-            self._last_telemetry = telemetry
+            self.last_telemetry = telemetry
         mode = known_mode(telemetry) if fresh and telemetry is not None else None
         previous_mode = self._seen_mode
         if mode is not None:
@@ -326,7 +327,12 @@ class FlightSupervisor:
                 Command.HOLD, Condition.PIPELINE_STALLED_LONG, f"{verdict.reason}: PX4 Hold"
             )
         if verdict.action is SafetyAction.HOLD_CLIMB:
-            return Intent(Send.HOLD_CLIMB, event=f"hold and climb: {verdict.reason}")
+            event = None if self._holding else f"hold and climb: {verdict.reason}"
+            self._holding = True
+            return Intent(Send.HOLD_CLIMB, event=event)
+        if self._holding:
+            self._holding = False
+            self.events.append("inputs fresh again: the pipeline flies")
         if mission is None:
             return Intent(Send.PIPELINE)
         breach = check_geofence(self.config.geofence, telemetry, mission.mode, mission.estimate)
@@ -458,7 +464,7 @@ class FlightSupervisor:
         """SIGTERM: what to tell PX4 on the way out (nothing once the companion has let go)."""
         if not self.flying:
             return None
-        telemetry = self._last_telemetry
+        telemetry = self.last_telemetry
         if telemetry is not None and telemetry.landed:
             return Command.DISARM if telemetry.armed else None
         return Command.HOLD

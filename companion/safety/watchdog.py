@@ -91,12 +91,15 @@ class ApplicationWatchdog:
             return f"camera stalled (last frame {_fmt(ages.frame_s)})"
         return None
 
+    def hold_climb_thrust(self, hover_thrust: float) -> float:
+        """Slightly more than hover thrust: climb gently away from whatever is below."""
+        return min(1.0, hover_thrust + self.config.climb_thrust_margin)
+
     def hold_climb_setpoint(
         self, t_s: float, yaw_rad: float, hover_thrust: float
     ) -> AttitudeSetpoint:
         """Level, heading held, slightly more than hover thrust: climb gently away."""
-        thrust = min(1.0, hover_thrust + self.config.climb_thrust_margin)
-        return AttitudeSetpoint(t_s, 0.0, 0.0, yaw_rad, 0.0, thrust)
+        return AttitudeSetpoint(t_s, 0.0, 0.0, yaw_rad, 0.0, self.hold_climb_thrust(hover_thrust))
 
 
 def _fmt(age: float | None) -> str:

@@ -24,6 +24,8 @@ from companion.control.landing_controller import ControllerConfig
 from companion.estimation.estimator_factory import ESTIMATOR_NAMES, vision_config
 from companion.landing.automaton import AutomatonConfig
 from companion.pipeline import PipelineConfig
+from companion.safety.geofence import GeofenceConfig
+from companion.safety.supervisor import EngageConfig, SupervisorConfig
 from companion.safety.watchdog import WatchdogConfig
 from companion.sensing.camera_source import CameraConfig, CameraConfigError
 from rover_link.daemon_config import (
@@ -55,8 +57,6 @@ class VehicleSettings:
     system_id: int | None = None
     connect_timeout_s: float = 30.0
     ready_timeout_s: float = 30.0
-    takeoff_altitude_m: float = 5.0
-    takeoff_timeout_s: float = 30.0
     hover_thrust: float = 0.5
     max_tilt_deg: float = 35.0
 
@@ -121,6 +121,17 @@ class LiveSettings:
 
 
 @dataclass(frozen=True)
+class SafetySettings:
+    """``[safety]``: the geofence and how long waiting may last before landing clear."""
+
+    geofence: GeofenceConfig = field(default_factory=GeofenceConfig)
+    rally_m: tuple[float, float, float] | None = None
+    rover_silent_abort_s: float = AutomatonConfig.rover_silent_abort_s
+    rover_unsafe_abort_s: float = AutomatonConfig.rover_unsafe_abort_s
+    max_wait_s: float = AutomatonConfig.max_wait_s
+
+
+@dataclass(frozen=True)
 class ServiceConfig:
     vehicle: VehicleSettings
     mission: MissionSettings
@@ -131,6 +142,8 @@ class ServiceConfig:
     source_path: str = ""
     log: LogSettings = field(default_factory=LogSettings)
     live: LiveSettings = field(default_factory=LiveSettings)
+    engage: EngageConfig = field(default_factory=EngageConfig)
+    safety: SafetySettings = field(default_factory=SafetySettings)
 
     @property
     def uses_camera(self) -> bool:
@@ -148,8 +161,14 @@ class ServiceConfig:
                 behind_m=m.station_behind_m, left_m=m.station_left_m, height_m=m.station_height_m
             ),
             controller=ControllerConfig(limits=limits),
-            automaton=AutomatonConfig(has_goal=m.goal_m is not None),
+            automaton=AutomatonConfig(
+                has_goal=m.goal_m is not None,
+                rover_silent_abort_s=self.safety.rover_silent_abort_s,
+                rover_unsafe_abort_s=self.safety.rover_unsafe_abort_s,
+                max_wait_s=self.safety.max_wait_s,
+            ),
             goal_m=m.goal_m,
+            rally_m=self.safety.rally_m,
             vision=vision_config(
                 width_px=v.width_px,
                 height_px=v.height_px,
@@ -160,8 +179,60 @@ class ServiceConfig:
             ),
         )
 
+    def supervisor_config(self) -> SupervisorConfig:
+        """Who may engage, the watchdog, the geofence: what the safety supervisor takes."""
+        return SupervisorConfig(
+            uav_id=self.mission.uav_id,
+            engage=self.engage,
+            watchdog=self.watchdog,
+            geofence=self.safety.geofence,
+            goal_m=self.mission.goal_m,
+            goal_radius_m=self.mission.goal_radius_m,
+        )
+
+
+def _engage(t: ConfigTable) -> EngageConfig:
+    d = EngageConfig()
+    settings = EngageConfig(rc=t.flag("rc", d.rc), rover=t.flag("rover", d.rover))
+    t.close(tuple(sorted(t.used)))
+    return settings
+
+
+def _safety(t: ConfigTable) -> SafetySettings:
+    d, g = SafetySettings(), GeofenceConfig()
+    rally = t.numbers("rally_m", 3)
+    fence = GeofenceConfig(
+        ceiling_m=t.number("ceiling_m", g.ceiling_m, 2.0, high=500.0),
+        floor_m=t.number("floor_m", g.floor_m, 0.0, high=50.0),
+        floor_radius_m=t.number("floor_radius_m", g.floor_radius_m, 0.5, high=20.0),
+        max_distance_m=t.number("max_distance_m", g.max_distance_m, 10.0, high=5000.0),
+    )
+    if fence.floor_m >= fence.ceiling_m:
+        t.error("floor_m", f"a floor below ceiling_m = {fence.ceiling_m:g}", fence.floor_m)
+    settings = SafetySettings(
+        geofence=fence,
+        rally_m=None if rally is None else (rally[0], rally[1], rally[2]),
+        rover_silent_abort_s=t.number(
+            "rover_silent_abort_s", d.rover_silent_abort_s, 1.0, high=600.0
+        ),
+        rover_unsafe_abort_s=t.number(
+            "rover_unsafe_abort_s", d.rover_unsafe_abort_s, 1.0, high=3600.0
+        ),
+        max_wait_s=t.number("max_wait_s", d.max_wait_s, 10.0, high=7200.0),
+    )
+    t.close(tuple(sorted(t.used)))
+    return settings
+
+
+RETIRED_VEHICLE_KEYS = ("takeoff_altitude_m", "takeoff_timeout_s")
+"""Keys of a service that took off by itself; it never does now, so they must not linger."""
+
 
 def _vehicle(t: ConfigTable) -> VehicleSettings:
+    for name in RETIRED_VEHICLE_KEYS:
+        if name in t.data:
+            t.used.add(name)
+            t.error(name, "no such key: the companion never takes off by itself (remove it)")
     url = t.text("connection_url", None)
     if url and not url.startswith(URL_SCHEMES):
         t.error("connection_url", "a MAVSDK URL starting with " + " or ".join(URL_SCHEMES), url)
@@ -171,8 +242,6 @@ def _vehicle(t: ConfigTable) -> VehicleSettings:
         system_id=system_id,
         connect_timeout_s=t.number("connect_timeout_s", 30.0, 0.0, low_open=True),
         ready_timeout_s=t.number("ready_timeout_s", 30.0, 0.0, low_open=True),
-        takeoff_altitude_m=t.number("takeoff_altitude_m", 5.0, 0.0, low_open=True, high=100.0),
-        takeoff_timeout_s=t.number("takeoff_timeout_s", 30.0, 0.0, low_open=True),
         hover_thrust=t.number("hover_thrust", 0.5, 0.0, low_open=True, high=0.9),
         max_tilt_deg=t.number("max_tilt_deg", 35.0, 0.0, low_open=True, high=60.0),
     )
@@ -297,6 +366,8 @@ def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path)
     watchdog = _watchdog(top.table("watchdog", required=False))
     log_settings = _log(top.table("log", required=False), config_dir)
     live = _live(top.table("live", required=False))
+    engage = _engage(top.table("engage", required=False))
+    safety = _safety(top.table("safety", required=False))
     top.used.add("camera")
     camera = _camera(data.get("camera"), source, errors)
     top.close(tuple(sorted(top.used)))
@@ -305,7 +376,7 @@ def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path)
     if errors:
         raise ConfigError(errors)
     return ServiceConfig(
-        vehicle, mission, link, camera, vision, watchdog, source, log_settings, live
+        vehicle, mission, link, camera, vision, watchdog, source, log_settings, live, engage, safety
     )
 
 

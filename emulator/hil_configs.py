@@ -1,0 +1,160 @@
+"""The configs hil writes for its processes: what an integrator would write for each one.
+
+Each companion and the rover daemon get a TOML file built from the scenario
+(``fast_uav.pipeline_config`` gives the station, limits and goal fast mode
+uses), checked by the services' own validators as they start.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from emulator.fast_uav import pipeline_config
+from emulator.scenario import Scenario, UavSpec
+
+HOST = "127.0.0.1"
+ROVER_STATE_RATE_HZ = 50.0
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(float(value)) if isinstance(value, float) else str(value)
+
+
+def toml_text(tables: dict[str, dict[str, Any]]) -> str:
+    """A flat two-level TOML document (what both services' configs need)."""
+    lines = []
+    for name, table in tables.items():
+        lines.append(f"[{name}]")
+        lines.extend(f"{key} = {_toml_value(value)}" for key, value in table.items())
+        lines.append("")
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class HilLog:
+    """``--log`` in hil: each companion writes ``uav<ID>_<UTC start>.mcap`` into ``folder``.
+
+    ``frame_rate_hz`` None keeps every frame (PNG), as ``--log-frame-rate all``.
+    """
+
+    folder: Path
+    frame_rate_hz: float | None = 5.0
+    max_size_mb: float | None = None
+
+    def table(self) -> dict[str, Any]:
+        table: dict[str, Any] = {
+            "folder": str(self.folder.resolve()),
+            "frame_rate_hz": "all" if self.frame_rate_hz is None else self.frame_rate_hz,
+        }
+        if self.max_size_mb is not None:
+            table["max_size_mb"] = self.max_size_mb
+        return table
+
+
+def companion_tables(
+    spec: UavSpec,
+    scenario: Scenario,
+    estimator: str,
+    mavlink_port: int,
+    radio_bind_port: int,
+    daemon_port: int,
+    key_hex: str,
+    camera_port: int | None,
+    log: HilLog | None = None,
+    live: tuple[str, int] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """The service config an integrator would write for this UAV (see companion/examples/)."""
+    pc = pipeline_config(spec, scenario)
+    limits = pc.controller.limits
+    mission: dict[str, Any] = {
+        "uav_id": spec.id,
+        "estimator": estimator,
+        "station_behind_m": pc.station.behind_m,
+        "station_left_m": pc.station.left_m,
+        "station_height_m": pc.station.height_m,
+        "control_rate_hz": scenario.sim.control_rate_hz,
+    }
+    if pc.goal_m is not None:
+        mission["goal_m"] = list(pc.goal_m)
+    cam = scenario.camera
+    tables: dict[str, dict[str, Any]] = {
+        "vehicle": {
+            "connection_url": f"udpin://{HOST}:{mavlink_port}",
+            "system_id": spec.id,
+            "connect_timeout_s": 20.0,
+            "ready_timeout_s": 20.0,
+            "hover_thrust": limits.hover_thrust,
+            "max_tilt_deg": limits.max_tilt_deg,
+        },
+        "mission": mission,
+        "vision": {
+            "width_px": cam.width_px,
+            "height_px": cam.height_px,
+            "hfov_deg": cam.hfov_deg,
+            "tilt_deg": cam.tilt_deg,
+            "pad_height_m": scenario.rover.pad_height_m,
+            "pixel_noise_px": scenario.disturbance.pixel_noise_px,
+        },
+        "rover_link": {
+            "transport": "udp",
+            "bind": f"{HOST}:{radio_bind_port}",
+            "peers": [f"{HOST}:{daemon_port}"],
+            "key_hex": key_hex,
+            "max_age_s": 0.5,
+        },
+    }
+    if camera_port is not None:
+        tables["camera"] = {"kind": "emulator-stream", "host": HOST, "port": camera_port}
+    if log is not None:
+        tables["log"] = log.table()
+    if live is not None:  # each companion serves its own view, on the runner's port + its id
+        tables["live"] = {"enabled": True, "host": live[0], "port": live[1] + spec.id}
+    return tables
+
+
+def daemon_tables(
+    scenario: Scenario,
+    state_port: int,
+    daemon_port: int,
+    uav_ports: list[int],
+    key_hex: str,
+    *,
+    state_file: Path | None = None,
+) -> dict[str, dict[str, Any]]:
+    """The rover daemon's config; ``state_file`` keeps its schedule across a restart."""
+    landing = scenario.landing
+    landing_table: dict[str, Any] = {
+        "policy": landing.policy,
+        "max_yaw_rate_dps": landing.max_yaw_rate_dps,
+        "max_accel_mps2": landing.max_accel_mps2,
+        "settle_s": landing.settle_s,
+        "heading_tolerance_deg": landing.heading_tolerance_deg,
+    }
+    if landing.headings_deg is not None:
+        landing_table["headings_deg"] = list(landing.headings_deg)
+    return {
+        "rover": {"source": "udp-state", "bind": f"{HOST}:{state_port}", "max_age_s": 0.5},
+        "landing": landing_table,
+        "queue": {
+            "uav_ids": [u.id for u in scenario.uavs],
+            "landing_timeout_s": scenario.max_time_s,
+            **({} if state_file is None else {"state_file": str(state_file)}),
+        },
+        "link": {
+            "transport": "udp",
+            "bind": f"{HOST}:{daemon_port}",
+            "peers": [f"{HOST}:{p}" for p in uav_ports],
+            "key_hex": key_hex,
+            "max_age_s": 0.5,
+        },
+        "broadcast": {"rate_hz": ROVER_STATE_RATE_HZ},
+    }
