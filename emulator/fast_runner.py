@@ -270,6 +270,7 @@ class FastRun:
             rover = rover_next
             if step % steps_per_control == 0:
                 flag = self._flag = self._landing_flag(rover)
+                self.referee.flag(t_s, flag.cleared_uav_id)
                 for uav in self.uavs:
                     if not uav.down:
                         self._control(uav, rover, flag)

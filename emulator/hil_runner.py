@@ -424,7 +424,11 @@ class HilRun:
         while True:
             frame = await self._ear.recv(0.5)
             if frame is not None:
-                self._heard.on_frame(frame, time.monotonic())
+                now = time.monotonic()
+                self._heard.on_frame(frame, now)
+                flag = self._heard.flag(now)
+                if flag is not None:
+                    self.referee.flag(now - self._t0, flag.cleared_uav_id)
 
     def _settled(self, uav: HilUav, t_s: float) -> bool:
         """Nothing more will happen to this UAV's score (see the module docstring)."""

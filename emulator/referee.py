@@ -58,9 +58,20 @@ class Referee:
         self.body_size_m = body_size_m
         self.landing_order: list[int] = []
         self.min_separation_m = math.inf
+        self._cleared_at_s: dict[int, float] = {}
+        self._cleared: int | None = None
         self.down: set[int] = set()
         """UAVs that are out of the world: crashed, or landed in the field."""
         self._scored_final: set[int] = set()
+
+    # ---------------------------------------------------------------- the rover's word
+
+    def flag(self, t_s: float, cleared_uav_id: int | None) -> None:
+        """The rover's flag as broadcast: when each UAV was (last) cleared."""
+        if cleared_uav_id != self._cleared:
+            self._cleared = cleared_uav_id
+            if cleared_uav_id is not None:
+                self._cleared_at_s[cleared_uav_id] = t_s
 
     # ---------------------------------------------------------------- contacts
 
@@ -87,6 +98,9 @@ class Referee:
             self._touchdown(result, contact)
             if cleared_uav_id == uav_id:
                 result.outcome, result.landed = "landed", True
+                cleared_at = self._cleared_at_s.get(uav_id)
+                if cleared_at is not None:
+                    result.cleared_to_touchdown_s = round(contact.t_s - cleared_at, 3)
             else:
                 cleared = "nobody" if cleared_uav_id is None else f"UAV {cleared_uav_id}"
                 self._unsafe(

@@ -24,6 +24,8 @@ class UavResult:
     touchdown_error_m: float | None = None
     touchdown_rel_speed_mps: float | None = None
     time_to_land_s: float | None = None
+    cleared_to_touchdown_s: float | None = None
+    """From the rover's last clearance of this UAV to its touchdown (MBZIRC's figure)."""
     aborts: int = 0
     reason: str = ""
     link_frames_forged: int = 0
@@ -43,6 +45,7 @@ class UavResult:
             "touchdown_error_m": self.touchdown_error_m,
             "touchdown_rel_speed_mps": self.touchdown_rel_speed_mps,
             "time_to_land_s": self.time_to_land_s,
+            "cleared_to_touchdown_s": self.cleared_to_touchdown_s,
             "aborts": self.aborts,
             "reason": self.reason,
             "unsafe": self.unsafe,
@@ -105,6 +108,11 @@ class RunResult:
                     f"  UAV {u.id}: {u.outcome} at t={u.time_to_land_s:.1f} s, "
                     f"offset ({ox:+.3f}, {oy:+.3f}) m, error {u.touchdown_error_m:.3f} m, "
                     f"relative speed {u.touchdown_rel_speed_mps:.2f} m/s, aborts {u.aborts}"
+                    + (
+                        ""
+                        if u.cleared_to_touchdown_s is None
+                        else f", {u.cleared_to_touchdown_s:.1f} s from clearance"
+                    )
                 )
             else:
                 lines.append(f"  UAV {u.id}: {u.outcome} — {u.reason}")

@@ -110,3 +110,16 @@ def test_unscored_uavs_end_as_their_companion_did():
     }
     outcomes = [r.outcome for r in ref.finish(ends, 60.0)]
     assert outcomes == ["handed_over", "timeout", "grounded"]
+
+
+def test_time_from_the_rovers_clearance_to_touchdown_is_kept_per_uav():
+    ref = referee()
+    ref.flag(0.0, 1)
+    ref.contact(1, touch(0.0, 0.0), ROVER, **CLEARED_1)
+    ref.flag(3.0, None)
+    ref.flag(12.0, 2)
+    at_20 = Contact(ContactKind.LANDED, 20.0, (0.1, 0.0), 0.4)
+    ref.contact(2, at_20, ROVER, autopilot_mode="OFFBOARD", cleared_uav_id=2, leaving=False)
+    first, second = ref.finish({}, 60.0)
+    assert first.cleared_to_touchdown_s == 10.0  # touch() lands at t = 10
+    assert second.cleared_to_touchdown_s == 8.0
