@@ -202,7 +202,9 @@ async def test_a_client_that_reads_nothing_does_not_grow_the_servers_memory():
 
         bound = 2 * message_bytes + 256 * 1024  # one unsent + one in the socket buffer
         assert peak_first <= bound and peak_second <= bound
-        assert after_second - after_first < 2 * message_bytes  # 4x the frames, no more memory
+        # 4x the frames, no more memory: kept frames would add 160 x 0.9 MB; the margin is
+        # for what the loop and the encoder thread allocate meanwhile on a loaded machine.
+        assert after_second - after_first < 8 * message_bytes
         assert server.frames_encoded >= 50  # the encoder kept going; the client did not read
         assert server.frames_dropped >= 100
 
