@@ -302,6 +302,7 @@ async def test_folder_images_play_in_natural_name_order_at_rate_hz(tmp_path):
         _write_png(tmp_path / f"frame_{n}.png", _level(n))
     (tmp_path / "notes.txt").write_text("not an image")
     config = CameraConfig(kind="folder", path=str(tmp_path), rate_hz=20.0)
+    opened = time.monotonic()
     async with open_camera(config) as cam:
         arrivals, frames = [], []
         for _ in range(10):
@@ -314,7 +315,9 @@ async def test_folder_images_play_in_natural_name_order_at_rate_hz(tmp_path):
     assert [_gray(f) for f in frames] == [_level(n) for n in range(1, 11)]
     assert [f.seq for f in frames] == list(range(10))
     assert [f.t_s for f in frames] == pytest.approx([i / 20.0 for i in range(10)])
-    assert arrivals[-1] - arrivals[0] >= 9 * 0.05 - 0.005
+    # Paced, not a burst: the tenth frame comes 9 periods after the start at the earliest
+    # (a late first read on a loaded machine only shortens the gap after it).
+    assert arrivals[-1] - opened >= 9 * 0.05 - 0.005
     assert np.diff(arrivals).min() >= 0.04
     _assert_nothing_left(threads)
 
