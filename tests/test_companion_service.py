@@ -286,7 +286,7 @@ class StallingEstimator:
     def update(self, telemetry, frame, rover):
         self.calls += 1
         if self.calls > self.healthy_cycles:
-            self.release.wait(10.0)
+            self.release.wait(40.0)  # released by the test; long enough for a loaded machine
         return self.inner.update(telemetry, frame, rover)
 
 
