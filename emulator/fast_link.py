@@ -82,27 +82,31 @@ LINK_FAULT_STREAM = 0x1117
 
 
 class _FaultyChannel:
-    """Frames between the bus and one receiver: lost with ``loss``, late by ``latency_s``."""
+    """What goes between the bus and one receiver: lost with ``loss``, late by ``latency_s``.
+
+    The unit is one transmission — a rover cycle (flag, state and their
+    authenticators) or one status — as a radio packet carries it: a CAN
+    cycle lost frame by frame would be refused whole by its authenticator
+    anyway, so losing single frames would only count one loss many times.
+    """
 
     def __init__(self, faults: FaultSpec, rng: np.random.Generator) -> None:
         self.loss = faults.link_loss
         self.latency_s = faults.link_latency_s
         self.rng = rng
-        self._queue: collections.deque[tuple[float, Frame]] = collections.deque()
+        self._queue: collections.deque[tuple[float, list[Frame]]] = collections.deque()
 
     @property
     def clean(self) -> bool:
         return self.loss == 0.0 and self.latency_s == 0.0 and not self._queue
 
     def pass_on(self, frames: list[Frame], now_s: float) -> list[Frame]:
-        """What comes out now of ``frames`` sent now and the late ones already queued."""
-        for frame in frames:
-            if self.loss > 0.0 and self.rng.random() < self.loss:
-                continue
-            self._queue.append((now_s + self.latency_s, frame))
-        out = []
+        """What comes out now of the transmission ``frames`` sent now and the late ones."""
+        if frames and not (self.loss > 0.0 and self.rng.random() < self.loss):
+            self._queue.append((now_s + self.latency_s, frames))
+        out: list[Frame] = []
         while self._queue and self._queue[0][0] <= now_s + 1e-9:
-            out.append(self._queue.popleft()[1])
+            out.extend(self._queue.popleft()[1])
         return out
 
 
