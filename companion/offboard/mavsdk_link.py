@@ -28,6 +28,8 @@ from companion.offboard.vehicle_link import VehicleLink, VehicleLinkError
 log = logging.getLogger(__name__)
 
 COMMAND_TIMEOUT_S = 5.0
+COMPANION_COMPONENT_ID = 195
+"""The component MAVSDK 4's ComponentType.COMPANION_COMPUTER speaks as (seen on the wire)."""
 OFFBOARD_PRIME_SETPOINTS = 10
 OFFBOARD_PRIME_PERIOD_S = 0.02
 
@@ -279,6 +281,16 @@ class MavsdkVehicleLink(VehicleLink):
         async with self._offboard_lock:
             offboard = self._offboard()
             await self._command("send attitude setpoint", lambda: offboard.set_attitude(message))
+
+    async def send_landing_target(self, fields: dict[str, Any]) -> None:
+        from companion.offboard.landing_target import LandingTargetSender
+
+        if not hasattr(self, "_landing_target"):
+            # As this MAVSDK instance speaks: the companion computer on the vehicle's sysid.
+            own = (self.expected_system_id or 1, COMPANION_COMPONENT_ID)
+            self._landing_target = LandingTargetSender(self._system, *own)
+        sender = self._landing_target
+        await self._command("send LANDING_TARGET", lambda: sender.send(fields))
 
     async def stop_setpoints(self) -> None:
         """Destroy MAVSDK's offboard plugin: its 20 Hz re-sending stops, no command is sent.

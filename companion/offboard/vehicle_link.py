@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from typing import Any
 
 from companion.messages import AttitudeSetpoint, AutopilotTime, VehicleTelemetry
 
@@ -56,6 +57,10 @@ class VehicleLink(ABC):
     @abstractmethod
     async def stop_setpoints(self) -> None:
         """Stop streaming at once, with no mode or arm command: the companion lets go."""
+
+    @abstractmethod
+    async def send_landing_target(self, fields: dict[str, Any]) -> None:
+        """One MAVLink LANDING_TARGET (``companion.offboard.landing_target`` fills it)."""
 
     @abstractmethod
     async def hold(self) -> None:

@@ -72,6 +72,13 @@ class MissionSettings:
     goal_radius_m: float = 1.0
     control_rate_hz: float = 50.0
     status_rate_hz: float = 5.0
+    output: str = "setpoints"
+    """"setpoints": the companion flies (when engaged); "landing_target": it never flies and
+    sends its estimate of the pad as MAVLink LANDING_TARGET, for the autopilot's own
+    precision landing (PX4 precland, ArduPilot PLND)."""
+
+
+OUTPUTS = ("setpoints", "landing_target")
 
 
 @dataclass(frozen=True)
@@ -262,7 +269,10 @@ def _mission(t: ConfigTable) -> MissionSettings:
         goal_radius_m=t.number("goal_radius_m", 1.0, 0.0, low_open=True),
         control_rate_hz=t.number("control_rate_hz", 50.0, 1.0, high=500.0),
         status_rate_hz=t.number("status_rate_hz", 5.0, 0.1, high=50.0),
+        output=t.text("output", "setpoints", OUTPUTS),
     )
+    if settings.output == "landing_target" and estimator == "truth":
+        t.error("output", 'an estimator that sees the pad for "landing_target"', estimator)
     t.close(tuple(sorted(t.used)))
     return settings
 

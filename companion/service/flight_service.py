@@ -20,6 +20,10 @@ destroyed: no mode command), so after a pilot takeover not one more setpoint
 leaves the companion. Every event that changes what the vehicle does is one
 log line.
 
+With ``[mission] output = "landing_target"`` the service never flies at all:
+it is a precision-landing sensor, sending each fix of the pad as MAVLink
+LANDING_TARGET for PX4's precision landing or ArduPilot's PLND.
+
 The service runs until SIGTERM, staying idle between engagements (and after
 a mission, a hand-over or a release), reporting its phase to the rover. On
 SIGTERM it hands a vehicle it is flying to PX4 Hold (disarms on the pad);
@@ -45,6 +49,7 @@ from companion.estimation.estimator_factory import build_estimator
 from companion.flight_cycle import Decision, FlightCycle
 from companion.flight_log import RecordingPipeline
 from companion.messages import CameraFrame, VehicleTelemetry
+from companion.offboard.landing_target import landing_target_fields
 from companion.offboard.vehicle_link import VehicleLink, VehicleLinkError
 from companion.pipeline import LandingPipeline
 from companion.rover_client import RoverLinkClient
@@ -127,6 +132,7 @@ class FlightService:
         self.period_s = 1.0 / config.mission.control_rate_hz
         self.latency = LatencyStats([])
         self.setpoints_sent = 0
+        self.landing_targets_sent = 0
         self._executor = concurrent.futures.ThreadPoolExecutor(1, "pipeline")
         self._last_cycle_s: float | None = None
         self._frame: CameraFrame | None = None
@@ -254,6 +260,42 @@ class FlightService:
         if decision.out is not None and decision.out.setpoint is not None and telemetry:
             self.latency.samples_s.append(self.clock() - telemetry.t_s)
 
+    async def _landing_target_loop(self) -> None:
+        """``output = "landing_target"``: never fly; send each fresh fix of the pad to PX4.
+
+        The estimator runs exactly as when flying (on the pipeline's thread); a
+        LANDING_TARGET goes out for every camera frame that gave a fix, for the
+        autopilot's own precision landing. Nothing here can command the vehicle.
+        """
+        loop = asyncio.get_running_loop()
+        config = self.config.pipeline_config()
+        estimator = build_estimator(self.config.mission.estimator, config)
+        home_height_m = getattr(self.vehicle, "home_height_m", 0.0)
+        next_s = loop.time()
+        while True:
+            telemetry = self.vehicle.latest_telemetry()
+            frame, self._frame = self._frame, None
+            if telemetry is not None:
+                rover = self.rover.latest_rover_state() if self.rover is not None else None
+                estimate = await loop.run_in_executor(
+                    self._executor, estimator.update, telemetry, frame, rover
+                )
+                self._last_cycle_s = self.clock()
+                if frame is not None and estimate is not None and estimate.valid:
+                    fields = landing_target_fields(
+                        estimate,
+                        telemetry,
+                        round(self.clock() * 1e6),
+                        home_height_m=home_height_m,
+                    )
+                    try:
+                        await self.vehicle.send_landing_target(fields)
+                        self.landing_targets_sent += 1
+                    except VehicleLinkError as exc:
+                        log.warning("LANDING_TARGET not sent: %s", exc)
+            next_s += self.period_s
+            await asyncio.sleep(max(0.0, next_s - loop.time()))
+
     async def _watchdog_loop(self) -> None:
         """Independent of the pipeline: acts only when its cycle is overdue; feeds systemd."""
         feed_period_s = watchdog_interval_s(1.0)
@@ -327,8 +369,12 @@ class FlightService:
             if self.rover is not None:
                 self.rover.start()
             self.health.ready(f"idle until engaged, estimator {self.config.mission.estimator}")
+            sensing_only = self.config.mission.output == "landing_target"
             tasks = [
-                asyncio.create_task(self._control_loop(), name="control"),
+                asyncio.create_task(
+                    self._landing_target_loop() if sensing_only else self._control_loop(),
+                    name="landing-target" if sensing_only else "control",
+                ),
                 asyncio.create_task(self._watchdog_loop(), name="watchdog"),
             ]
             if self.rover is not None:
@@ -386,6 +432,7 @@ class FlightService:
         return {
             "uav_id": self.config.mission.uav_id,
             "setpoints_sent": self.setpoints_sent,
+            "landing_targets_sent": self.landing_targets_sent,
             "setpoint_latency_p50_ms": self.latency.percentile_ms(0.5),
             "setpoint_latency_p99_ms": self.latency.percentile_ms(0.99),
             "final_mode": None if pipeline is None else pipeline.mode.value,
