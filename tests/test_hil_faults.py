@@ -116,22 +116,17 @@ async def test_hil_companion_restart_starts_idle_until_the_pilot_engages_again()
 
 @pytest.mark.asyncio
 @pytest.mark.timeout(150)
-async def test_hil_rover_daemon_restart_keeps_its_schedule_and_the_uav_lands():
-    run = HilRun(scenario("paper-6b-straight-2mps", {"rover_restart_at_s": 9.0}, estimator="truth"))
-    out = await fly(run)
-    (uav,) = out["uavs"]
-    assert out["unsafe"] == 0 and uav["outcome"] == "landed", uav
-    assert out["rover_daemon_exit_status"] == 0  # the restarted daemon, stopped cleanly
-
-
-@pytest.mark.asyncio
-@pytest.mark.timeout(150)
-async def test_hil_lossy_late_radio_and_a_brief_unsafe_rover_still_land():
+async def test_hil_rover_restart_a_lossy_late_radio_and_a_brief_unsafe_rover_still_land():
+    # One run for the rover's faults (real time is CI's scarcest resource): the daemon is
+    # SIGKILLed and restarted from its state file, the radio loses and delays datagrams
+    # through a relay, and the rover's feed stops for 2 s (the daemon then says unsafe).
     faults = {"link_loss": 0.2, "link_latency_s": 0.04, "rover_unsafe_at_s": 8.0,
-              "rover_unsafe_for_s": 2.0}  # fmt: skip
+              "rover_unsafe_for_s": 2.0, "rover_restart_at_s": 12.0}  # fmt: skip
     run = HilRun(scenario("paper-6b-straight-2mps", faults, estimator="truth"))
     out = await fly(run)
     (uav,) = out["uavs"]
     assert out["unsafe"] == 0 and uav["outcome"] == "landed", uav
+    assert out["rover_daemon_exit_status"] == 0  # the restarted daemon, stopped cleanly
     (relay,) = run._relays
-    assert relay.dropped > 0 and relay.forwarded > 0  # the radio really lost frames
+    assert relay.dropped > 0 and relay.forwarded > 0  # the radio really lost datagrams
+    assert "rover_restart" in run._done_faults
