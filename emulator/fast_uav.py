@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,6 +35,7 @@ from companion.safety.supervisor import (
 from companion.safety.watchdog import Ages
 from emulator.camera_renderer import CameraRenderer
 from emulator.faults.schedule import FaultSpec
+from emulator.pilot import Pilot
 from emulator.px4 import modes
 from emulator.px4.autopilot import Px4Autopilot
 from emulator.px4.world import SurfaceSample
@@ -89,23 +89,6 @@ def pipeline_config(spec: UavSpec, scenario: Scenario) -> PipelineConfig:
 def supervisor_config(spec: UavSpec, scenario: Scenario) -> SupervisorConfig:
     """The service's defaults (engage by the pilot's RC), this UAV's goal."""
     return SupervisorConfig(uav_id=spec.id, goal_m=spec.goal_m)
-
-
-@dataclass
-class Pilot:
-    """The operator at the field: engages by RC once the companion streams, may take over."""
-
-    takeover_at_s: float | None = None
-    engaged: bool = False
-    took_over: bool = False
-
-    def act(self, t_s: float, autopilot: Px4Autopilot) -> None:
-        if self.takeover_at_s is not None and not self.took_over and t_s >= self.takeover_at_s:
-            self.took_over = True
-            autopilot.rc_mode_switch(modes.POSCTL, t_s)  # sticks centred: Position holds
-            return
-        if not self.engaged and not self.took_over and autopilot.offboard_ok(t_s):
-            self.engaged = autopilot.rc_mode_switch(modes.OFFBOARD, t_s)
 
 
 class EmulatedUav:
@@ -200,7 +183,7 @@ class EmulatedUav:
     ) -> Decision:
         """The pilot acts, then the companion runs one cycle on what it has."""
         autopilot = self.autopilot
-        self.pilot.act(t_s, autopilot)
+        self.pilot.act(t_s, lambda mode: autopilot.rc_mode_switch(mode, t_s))
         if not self.faults.telemetry_lost(self.spec.id, t_s):
             self.telemetry = autopilot.telemetry(t_s)
         telemetry = self.telemetry

@@ -13,7 +13,7 @@ vehicles:
 * one ``companion run`` per UAV, idle until engaged, flying its vehicle
   through MAVSDK 4.
 
-The pilot (``HilPilot``) does what an operator does: once a companion
+The pilot (``Pilot``) does what an operator does: once a companion
 streams, it flips that vehicle's RC switch to Offboard — the engage. Faults
 (``[faults]``) are injected at the real boundaries: the vehicle's RC and
 its MAVLink socket (pilot takeover, refusals, telemetry blackout), the
@@ -64,6 +64,7 @@ from emulator.hil_configs import (
 )
 from emulator.loopback_ports import free_udp_port
 from emulator.pad_surface import pad_or_ground
+from emulator.pilot import Pilot
 from emulator.px4 import modes
 from emulator.px4.mavlink_link import EmulatedPx4
 from emulator.px4.world import SurfaceSample
@@ -126,31 +127,10 @@ class HilUav:
     camera: CameraStreamServer | None = None
     last_frame: CameraFrame | None = None
     extra: dict[str, Any] = field(default_factory=dict)
-    pilot: HilPilot | None = None
+    pilot: Pilot | None = None
     out_of_offboard_since_s: float | None = None
     ever_offboard: bool = False
     restarting: bool = False
-
-
-@dataclass
-class HilPilot:
-    """The operator at the field: RC-engages once the companion streams; may take over."""
-
-    takeover_at_s: float | None = None
-    wants_engage: bool = True
-    took_over: bool = False
-    engages: int = 0
-
-    def act(self, t_s: float, vehicle: EmulatedPx4) -> None:
-        if self.takeover_at_s is not None and not self.took_over and t_s >= self.takeover_at_s:
-            self.took_over, self.wants_engage = True, False
-            vehicle.rc_mode_switch(modes.POSCTL)  # sticks centred: Position holds
-            log.info("pilot of UAV %d takes over at t=%.2f s", vehicle.system_id, t_s)
-            return
-        if self.wants_engage and vehicle.rc_mode_switch(modes.OFFBOARD):
-            self.wants_engage = False
-            self.engages += 1
-            log.info("pilot of UAV %d switches to Offboard at t=%.2f s", vehicle.system_id, t_s)
 
 
 class HilRun:
@@ -322,7 +302,9 @@ class HilRun:
         """The pilot acts; note when the vehicle left Offboard (the companion let go)."""
         vehicle = uav.vehicle
         if uav.pilot is not None and not uav.restarting:
-            uav.pilot.act(t_s, vehicle)
+            done = uav.pilot.act(t_s, vehicle.rc_mode_switch)
+            if done is not None:
+                log.info("UAV %d: %s", uav.spec.id, done)
         if vehicle.mode == modes.OFFBOARD:
             uav.ever_offboard = True
             uav.out_of_offboard_since_s = None
@@ -551,7 +533,7 @@ class HilRun:
                 takeover = (
                     self.faults.pilot_takeover_at_s if self.faults.applies_to(spec.id) else None
                 )
-                uav = HilUav(spec, vehicle, pilot=HilPilot(takeover))
+                uav = HilUav(spec, vehicle, pilot=Pilot(takeover))
                 uav.previous_z_m = float(vehicle.state.position_m[2])
                 self.uavs.append(uav)
                 await vehicle.start()

@@ -20,7 +20,7 @@ SCENARIO = Path(__file__).resolve().parents[1] / "scenarios/paper-6b-straight-2m
 def _fleet_run(engage_at_s: float) -> FastRun:
     run = FastRun(dataclasses.replace(load_scenario(SCENARIO), estimator="truth"))
     for uav in run.uavs:
-        uav.pilot.engaged = True  # the pilot's hands stay off the RC switch
+        uav.pilot.wants_engage = False  # the pilot's hands stay off the RC switch
         supervisor = uav.cycle.supervisor
         supervisor.config = dataclasses.replace(
             supervisor.config, engage=EngageConfig(rc=False, rover=True)
