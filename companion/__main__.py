@@ -20,11 +20,13 @@ The on-vehicle service: reads the camera and the rover link, estimates the
 rover, and streams attitude setpoints to PX4 through MAVSDK. It starts
 disengaged and never arms or engages by itself (see README, Safety).
 
+It runs until SIGTERM / SIGINT, idle between engagements and after a
+mission, a hand-over or a safe action (each is one log line).
+
 exit status:
-  0  the mission ended normally (landed, or at its goal), or it was stopped
-     (SIGTERM / SIGINT)
-  1  the flight ended early: a safe action took over, or the autopilot,
-     the rover link or the camera could not be opened
+  0  stopped (SIGTERM / SIGINT)
+  1  the autopilot, the rover link or the camera could not be opened
+     (nothing was commanded)
   2  the config does not validate (every wrong key is named on stderr)
 """
 
@@ -54,8 +56,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     run = sub.add_parser(
         "run",
-        help="the on-vehicle service: fly offboard through MAVSDK (exit 0 ok, 1 ended early, "
-        "2 bad config)",
+        help="the on-vehicle service: idle until engaged, then fly offboard through MAVSDK "
+        "(exit 0 stopped, 1 a link would not open, 2 bad config)",
         description=_RUN_DESCRIPTION,
         formatter_class=raw,
     )
