@@ -98,6 +98,12 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> None:
+    from rover_link.command_guard import guarded
+
+    raise SystemExit(guarded("companion", lambda: _main(argv)))
+
+
+def _main(argv: list[str] | None) -> None:
     args = _parser().parse_args(argv)
     if args.command == "run":
         from companion.service.main import run

@@ -15,12 +15,13 @@
 #                           system's python3 if it is one of those, else python3.13 ... python3.11)
 #   --system-site-packages  let the venv see apt's Python packages (python3-picamera2 for a Pi
 #                           camera module); the venv's own pins still come first
+#   --uav-ids "1 2"         with --role rover: the UAVs whose link keys are made (default "1 2")
 #   --pip-args "ARGS"       extra arguments for pip, e.g. "--no-index --find-links wheels/" for an
 #                           offline install from wheels fetched on another machine (the tests use
 #                           "--no-deps --no-index --no-build-isolation": only coopland itself)
 #
 # Safe to run twice: the user, venv and units are updated in place; the configs in
-# /etc/coopland (rover.toml, companion.toml, link.key) are never overwritten, the examples in
+# /etc/coopland (rover.toml, companion.toml, keys/) are never overwritten, the examples in
 # /etc/coopland/examples always are. Every directory it creates is listed in
 # /opt/coopland/installed-dirs, so --uninstall removes exactly what it added and nothing else.
 set -euo pipefail
@@ -35,6 +36,7 @@ keep_config=0
 python_bin=""
 pip_args=""
 venv_args=()
+uav_ids="1 2"
 
 die() { echo "install.sh: $*" >&2; exit 2; }
 say() { echo "coopland: $*"; }
@@ -49,7 +51,8 @@ while [ $# -gt 0 ]; do
         --python) python_bin="${2:?--python needs an interpreter}"; shift 2 ;;
         --pip-args) pip_args="${2-}"; shift 2 ;;
         --system-site-packages) venv_args+=(--system-site-packages); shift ;;
-        -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
+        --uav-ids) uav_ids="${2:?--uav-ids needs ids, e.g. \"1 2\"}"; shift 2 ;;
+        -h|--help) sed -n '2,26p' "$0"; exit 0 ;;
         *) die "unknown option '$1' (see --help)" ;;
     esac
 done
@@ -232,13 +235,23 @@ for service in rover companion; do
         say "created $etc_dir/$service.toml from $(basename "$default"): edit it"
     fi
 done
-# The radio link's pre-shared key: made once here, then copied to every vehicle.
-if [ ! -e "$etc_dir/link.key" ]; then
-    (umask 0077 && "$python_bin" -c 'import secrets; print(secrets.token_hex(32))' \
-        >"$etc_dir/link.key")
-    chgrp "$gid" "$etc_dir/link.key"
-    chmod 0640 "$etc_dir/link.key"
-    say "created $etc_dir/link.key: copy this same file to /etc/coopland/ on every vehicle"
+# The link's keys (README, Security): every device its own. On the rover (made once here):
+# rover.key (its signing key, never leaves it), rover.pub and uav-<id>.key for each UAV; copy
+# rover.pub and uav-<id>.key to /etc/coopland/keys/ on UAV <id>. Owned by the service user, 0600.
+uid="$(awk -F: '$1 == "coopland" { print $3 }' "$root/etc/passwd")"
+make_dir "$etc_dir/keys"
+record_dirs
+chgrp "$gid" "$etc_dir/keys"
+chmod 0750 "$etc_dir/keys"
+if [ "$role" = "rover" ] || [ "$role" = "both" ]; then
+    if [ ! -e "$etc_dir/keys/rover.key" ]; then
+        # shellcheck disable=SC2086  # uav_ids is a list of words on purpose
+        "$prefix/venv/bin/rover-link" keygen --dir "$etc_dir/keys" --rover --uav $uav_ids >/dev/null
+        chown "$uid:$gid" "$etc_dir/keys"/*
+        say "created the link keys in $etc_dir/keys: give UAV N rover.pub and uav-N.key"
+    fi
+elif [ ! -e "$etc_dir/keys/rover.pub" ]; then
+    say "copy rover.pub and uav-N.key from the rover's /etc/coopland/keys/ to $etc_dir/keys/"
 fi
 
 if [ "$enable" -eq 1 ] && [ -n "$role" ]; then

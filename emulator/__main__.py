@@ -211,6 +211,12 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> None:
+    from rover_link.command_guard import guarded
+
+    raise SystemExit(guarded("emulator", lambda: _main(argv)))
+
+
+def _main(argv: list[str] | None) -> None:
     args = _parser().parse_args(argv)
     if args.command == "run":
         raise SystemExit(_run(args))

@@ -5,7 +5,9 @@ and each UAV's side (``RoverLinkState``, the companion's receiver) in one
 process, and every message between them goes through the DBC encoding onto a
 python-can ``virtual`` bus and back — so the bytes of the protocol, its
 scaling, sequence counters and staleness rules are exercised in every run,
-not just in the link's own tests.
+not just in the link's own tests — and so is the link's security: the rover's
+frames carry their SecOC authenticator (Ed25519-signed), each UAV's status its
+MAC, and each end acts only on what its ``SecOcReceiver`` released.
 
 Why synchronous: python-can's virtual bus hands a sent frame to every other
 bus on the channel inside ``send()``, so polling ``recv(timeout=0)`` right
@@ -34,6 +36,7 @@ import collections
 import dataclasses
 import itertools
 import os
+import secrets
 from dataclasses import dataclass
 
 import can
@@ -50,9 +53,18 @@ from rover_link.codec import (
 )
 from rover_link.coordinator import RoverCoordinator
 from rover_link.coordinator_state import CoordinatorState
+from rover_link.key_files import signing_key
 from rover_link.landing_policy import SafetyThresholds
+from rover_link.link_security import ROVER_ID, LinkKeys, SecureLink, SignatureCache
 from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
 from rover_link.transports.base import Frame
+from rover_link.transports.secoc_can import (
+    MAC_BYTES,
+    TRANSPORT,
+    SecOcReceiver,
+    SecOcSender,
+    SecOcStats,
+)
 
 _CHANNELS = itertools.count()
 
@@ -110,6 +122,16 @@ class _FaultyChannel:
         return out
 
 
+class _Counter:
+    """FVs 1, 2, 3...: one run never restarts an end, and the run stays a function of its seed."""
+
+    def __init__(self) -> None:
+        self._values = itertools.count(1)
+
+    def next(self) -> int:
+        return next(self._values)
+
+
 class _UavEnd:
     def __init__(
         self,
@@ -119,10 +141,15 @@ class _UavEnd:
         max_age_s: float,
         down: _FaultyChannel,
         up: _FaultyChannel,
+        keys: LinkKeys,
+        signatures: SignatureCache,
     ) -> None:
         self.uav_id = uav_id
         self.bus = bus
         self.codec = codec
+        link = SecureLink(keys, _Counter(), TRANSPORT, MAC_BYTES, signatures=signatures)
+        self.sender = SecOcSender(link)
+        self.receiver = SecOcReceiver(link)
         self.state = RoverLinkState(max_age_s, codec)
         self.status_seq = SequenceCounter(STATUS_SEQ_BITS)
         self.last_phase: UavPhase | None = None
@@ -165,18 +192,60 @@ class FastRoverLink:
         )
         self._rover_assembler = FrameAssembler(max_age_s, self.codec)
         self._rover_seq = SequenceCounter(ROVER_SEQ_BITS)
+        # Keys of this run only (what install.sh and keygen make for a real fleet).
+        rover_key = signing_key(secrets.token_bytes(32))
+        uav_keys = {uav_id: (secrets.token_bytes(32),) for uav_id in uav_ids}
+        rover_link = SecureLink(
+            LinkKeys(ROVER_ID, signing_key=rover_key, uav_keys=uav_keys),
+            _Counter(),
+            TRANSPORT,
+            MAC_BYTES,
+        )
+        self._rover_sender = SecOcSender(rover_link)
+        self._rover_receiver = SecOcReceiver(rover_link)
+        signatures = SignatureCache()  # every UAV checks the same broadcast: verify it once
         streams = np.random.SeedSequence([seed, LINK_FAULT_STREAM]).spawn(2 * len(uav_ids))
         channels = [_FaultyChannel(self.faults, np.random.default_rng(s)) for s in streams]
         self._uavs = {
             uav_id: _UavEnd(
-                uav_id, self._bus(), self.codec, max_age_s, channels[2 * i], channels[2 * i + 1]
+                uav_id,
+                self._bus(),
+                self.codec,
+                max_age_s,
+                channels[2 * i],
+                channels[2 * i + 1],
+                LinkKeys(
+                    uav_id,
+                    rover_public_keys=(rover_key.public_key(),),
+                    uav_keys={uav_id: uav_keys[uav_id]},
+                ),
+                signatures,
             )
             for i, uav_id in enumerate(uav_ids)
         }
         self.stats = LinkStats()
+        # Each companion's first status goes out as it starts, before the rover's first cycle:
+        # the rover cannot act on it (it echoes no rover FV yet), but it lists the UAV in its
+        # first signed cycle, so the UAVs take the rover's word from t = 0 (link_security).
+        for uav_id in uav_ids:
+            self.report(uav_id, UavPhase.WAITING, 0.0)
+
+    def security_stats(self, uav_id: int | None = None) -> SecOcStats:
+        """What the rover's (None) or a UAV's receiver refused, by reason (SPEC §5.5)."""
+        if uav_id is None:
+            return self._rover_receiver.stats
+        return self._uavs[uav_id].receiver.stats
 
     def _bus(self) -> can.BusABC:
         return can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
+
+    def tap(self) -> can.BusABC:
+        """Another node on this run's bus (it hears every frame): a tool, or an attacker."""
+        return self._bus()
+
+    def stolen_keys(self, uav_id: int) -> LinkKeys:
+        """What UAV ``uav_id``'s files give whoever takes them (its key, the rover's public key)."""
+        return self._uavs[uav_id].sender.link.keys
 
     # -- the rover's side ------------------------------------------------------------------
 
@@ -200,15 +269,17 @@ class FastRoverLink:
                 for frame in end.up.pass_on([], now):
                     _send(end.bus, frame)
         for frame in _drain(self._rover_bus):
-            message = self._rover_assembler.feed(frame, now)
-            if isinstance(message, UavStatus):
-                self.coordinator.on_status(message, now)
+            for released in self._rover_receiver.feed(frame):
+                message = self._rover_assembler.feed(released, now)
+                if isinstance(message, UavStatus):
+                    self.coordinator.on_status(message, now)
         self.coordinator.on_rover_state(rover, now)
         flag = self.coordinator.tick(now)
         if self.faults.rover_unsafe(now):
             flag = dataclasses.replace(flag, safe=False)  # the rover's emergency brake
         frames = self.codec.encode_flag(flag)
         frames += self.codec.encode_rover_state(rover, self._rover_seq.next())
+        frames = self._rover_sender.secure(frames)
         for frame in frames:
             _send(self._rover_bus, frame)
         self._broadcasts += 1
@@ -249,7 +320,8 @@ class FastRoverLink:
             if self.faults.link_silent(now_s):
                 frames = []
             for frame in end.down.pass_on(frames, now_s):
-                end.state.on_frame(frame, now_s)
+                for released in end.receiver.feed(frame):
+                    end.state.on_frame(released, now_s)
         return end.state.flag(now_s), end.state.rover_state(now_s)
 
     def report(self, uav_id: int, phase: UavPhase, now_s: float) -> None:
@@ -257,9 +329,10 @@ class FastRoverLink:
         status = UavStatus(now_s, uav_id, phase, seq=end.status_seq.next())
         if self.faults.link_silent(now_s):
             return  # nothing crosses a silent link, either way
-        for frame in end.up.pass_on([self.codec.encode_status(status)], now_s):
+        frames = end.sender.secure([self.codec.encode_status(status)])
+        for frame in end.up.pass_on(frames, now_s):
             _send(end.bus, frame)
-        self.stats.frames_to_rover += 1
+        self.stats.frames_to_rover += len(frames)
 
     def report_phase(self, uav_id: int, phase: UavPhase, now_s: float) -> None:
         """The companion's status report: at ``rate_hz``, and at once when the phase changes."""

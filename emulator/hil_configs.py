@@ -8,12 +8,14 @@ uses), checked by the services' own validators as they start.
 from __future__ import annotations
 
 import json
+import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from emulator.fast_uav import pipeline_config
 from emulator.scenario import Scenario, UavSpec
+from rover_link.key_files import public_bytes, signing_key
 
 HOST = "127.0.0.1"
 ROVER_STATE_RATE_HZ = 50.0
@@ -26,6 +28,9 @@ def _toml_value(value: Any) -> str:
         return json.dumps(value)
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):  # an inline table (the daemon's uav_keys_hex)
+        pairs = ", ".join(f"{json.dumps(k)} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + pairs + " }"
     return repr(float(value)) if isinstance(value, float) else str(value)
 
 
@@ -60,6 +65,28 @@ class HilLog:
         return table
 
 
+@dataclass(frozen=True)
+class HilKeys:
+    """One run's link keys, made fresh (a real fleet's come from ``rover-link keygen``)."""
+
+    rover_seed_hex: str
+    uav_keys_hex: dict[int, str]
+    feed_seed_hex: str
+    """Signs the emulator's rover-state feed to the daemon (the rover's autopilot, here)."""
+
+    @classmethod
+    def generate(cls, uav_ids: list[int]) -> HilKeys:
+        return cls(
+            secrets.token_hex(32),
+            {u: secrets.token_hex(32) for u in uav_ids},
+            secrets.token_hex(32),
+        )
+
+    @staticmethod
+    def public_hex(seed_hex: str) -> str:
+        return public_bytes(signing_key(bytes.fromhex(seed_hex))).hex()
+
+
 def companion_tables(
     spec: UavSpec,
     scenario: Scenario,
@@ -67,7 +94,7 @@ def companion_tables(
     mavlink_port: int,
     radio_bind_port: int,
     daemon_port: int,
-    key_hex: str,
+    keys: HilKeys,
     camera_port: int | None,
     log: HilLog | None = None,
     live: tuple[str, int] | None = None,
@@ -108,7 +135,8 @@ def companion_tables(
             "transport": "udp",
             "bind": f"{HOST}:{radio_bind_port}",
             "peers": [f"{HOST}:{daemon_port}"],
-            "key_hex": key_hex,
+            "key_hex": keys.uav_keys_hex[spec.id],
+            "rover_public_key_hex": keys.public_hex(keys.rover_seed_hex),
             "max_age_s": 0.5,
         },
     }
@@ -126,7 +154,7 @@ def daemon_tables(
     state_port: int,
     daemon_port: int,
     uav_ports: list[int],
-    key_hex: str,
+    keys: HilKeys,
     *,
     state_file: Path | None = None,
 ) -> dict[str, dict[str, Any]]:
@@ -142,7 +170,12 @@ def daemon_tables(
     if landing.headings_deg is not None:
         landing_table["headings_deg"] = list(landing.headings_deg)
     return {
-        "rover": {"source": "udp-state", "bind": f"{HOST}:{state_port}", "max_age_s": 0.5},
+        "rover": {
+            "source": "udp-state",
+            "bind": f"{HOST}:{state_port}",
+            "public_key_hex": keys.public_hex(keys.feed_seed_hex),
+            "max_age_s": 0.5,
+        },
         "landing": landing_table,
         "queue": {
             "uav_ids": [u.id for u in scenario.uavs],
@@ -153,7 +186,8 @@ def daemon_tables(
             "transport": "udp",
             "bind": f"{HOST}:{daemon_port}",
             "peers": [f"{HOST}:{p}" for p in uav_ports],
-            "key_hex": key_hex,
+            "key_hex": keys.rover_seed_hex,
+            "uav_keys_hex": {str(u): k for u, k in keys.uav_keys_hex.items()},
             "max_age_s": 0.5,
         },
         "broadcast": {"rate_hz": ROVER_STATE_RATE_HZ},

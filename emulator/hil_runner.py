@@ -34,7 +34,6 @@ import contextlib
 import json
 import logging
 import math
-import secrets
 import shutil
 import signal
 import sys
@@ -57,6 +56,7 @@ from emulator.faults.udp_relay import LinkRelay
 from emulator.hil_configs import (
     HOST,
     ROVER_STATE_RATE_HZ,
+    HilKeys,
     HilLog,
     companion_tables,
     daemon_tables,
@@ -77,6 +77,8 @@ from emulator.scenario import Scenario, UavSpec
 from emulator.touchdown import detect_contact
 from emulator.wind import WindField
 from rover_link.codec import ROVER_SEQ_BITS, RoverLinkCodec, SequenceCounter
+from rover_link.key_files import signing_key
+from rover_link.link_security import ROVER_ID, LinkKeys
 from rover_link.transports.udp_radio import UdpRadioTransport, UdpSettings
 
 __all__ = [
@@ -93,7 +95,8 @@ log = logging.getLogger(__name__)
 
 HIL_ESTIMATORS = ("truth", "cooperative", "vision")
 CAMERA_ESTIMATORS = ("cooperative", "vision")
-EMULATOR_SENDER_ID = 250
+EAR_ID = 0xFD
+"""The referee's ear on the rover link: listens to the rover's signed flags, never speaks."""
 """Radio sender id of the emulator's rover-state feed (the rover is 0, UAVs their ids)."""
 PHYSICS_RATE_HZ = 200.0
 STOP_GRACE_S = 8.0
@@ -156,7 +159,7 @@ class HilRun:
         self.motion = RoverMotion(scenario.rover)
         self._own_workdir = workdir is None
         self.workdir = workdir or Path(tempfile.mkdtemp(prefix="coopland-hil-"))
-        self.key_hex = secrets.token_hex(32)
+        self.keys = HilKeys.generate([u.id for u in scenario.uavs])
         self.codec = RoverLinkCodec()
         self.rover_seq = SequenceCounter(ROVER_SEQ_BITS)
         self.uavs: list[HilUav] = []
@@ -497,18 +500,22 @@ class HilRun:
                 self._relays.append(relay)
         world: asyncio.Task[None] | None = None
         loops: list[asyncio.Task[None]] = []
-        key = bytes.fromhex(self.key_hex)
+        feed_key = LinkKeys(
+            ROVER_ID, signing_key=signing_key(bytes.fromhex(self.keys.feed_seed_hex))
+        )
+        rover_public = signing_key(bytes.fromhex(self.keys.rover_seed_hex)).public_key()
+        # The referee's ear only listens (one-way): signature and replay window, no handshake.
+        ear_keys = LinkKeys(EAR_ID, rover_public_keys=(rover_public,))
         try:
             self._state_link = await UdpRadioTransport.open(
                 UdpSettings(
                     bind=(HOST, 0),
                     peers=((HOST, state_port),),
-                    key=key,
-                    sender_id=EMULATOR_SENDER_ID,
+                    keys=feed_key,
                 )
             )
             self._ear = await UdpRadioTransport.open(
-                UdpSettings(bind=(HOST, ear_port), peers=(), key=key, sender_id=EMULATOR_SENDER_ID)
+                UdpSettings(bind=(HOST, ear_port), peers=(), keys=ear_keys, one_way=True)
             )
             self._daemon_config = self.workdir / "rover.toml"
             self._daemon_config.write_text(
@@ -518,7 +525,7 @@ class HilRun:
                         state_port,
                         daemon_port,
                         [*to_uav_ports, ear_port],
-                        self.key_hex,
+                        self.keys,
                         state_file=self.workdir / "rover-state.json",
                     )
                 )
@@ -556,7 +563,7 @@ class HilRun:
                     mav_port,
                     radio_port,
                     rover_port,
-                    self.key_hex,
+                    self.keys,
                     camera_port,
                     self.log,
                     self.live,

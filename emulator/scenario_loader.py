@@ -35,6 +35,8 @@ from emulator.scenario import (
     VehicleSpec,
     WaypointPath,
 )
+from rover_link.codec import MAX_QUEUE_IDS, MAX_UAV_ID
+from rover_link.config_table import read_bounded
 
 FILE_KEY = "<file>"
 """The key of an error about the file as a whole (missing, unreadable, not TOML)."""
@@ -78,17 +80,19 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; any problem becomes a ``ScenarioError``."""
     source = str(path)
     try:
-        text = Path(path).read_bytes().decode("utf-8")
+        text = read_bounded(path).decode("utf-8")
     except FileNotFoundError:
         raise ScenarioError(source, FILE_KEY, "an existing scenario file", "no such file") from None
     except UnicodeDecodeError as exc:
         raise ScenarioError(source, FILE_KEY, "a UTF-8 text file", str(exc)) from None
     except OSError as exc:
-        raise ScenarioError(source, FILE_KEY, "a readable file", exc.strerror) from None
+        raise ScenarioError(source, FILE_KEY, "a readable file", exc.strerror or str(exc)) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(source, FILE_KEY, "valid TOML", str(exc)) from None
+    except RecursionError:
+        raise ScenarioError(source, FILE_KEY, "valid TOML", "arrays nested too deeply") from None
     return parse_scenario(data, source)
 
 
@@ -98,12 +102,12 @@ def parse_scenario(data: Mapping[str, Any], source: str) -> Scenario:
     top.allow_only(_TOP_KEYS)
     # In file order, so the first problem named is the first a reader meets.
     name = top.text("name", _REQUIRED, non_empty=True)
-    seed = top.integer("seed", 0, _AT_LEAST_0)
-    max_time_s = top.number("max_time_s", 120.0, _ABOVE_0)
+    seed = top.integer("seed", 0, _Range(0, 2**63 - 1))
+    max_time_s = top.number("max_time_s", 120.0, _Range(0.0, MAX_TIME_S, lo_open=True))
     estimator = top.choice("estimator", "vision", ESTIMATORS)
     rover = _rover(top.table("rover", required=True))
     uavs = _uavs(top)
-    return Scenario(
+    scenario = Scenario(
         name=name,
         seed=seed,
         max_time_s=max_time_s,
@@ -120,6 +124,22 @@ def parse_scenario(data: Mapping[str, Any], source: str) -> Scenario:
         description=top.text("description", ""),
         source_path=source,
     )
+    _check_travel(top, scenario)
+    return scenario
+
+
+def _check_travel(top: _Table, scenario: Scenario) -> None:
+    """The rover must stay where the link's DBC can say it is, for the whole run."""
+    rover = scenario.rover
+    fastest = rover.speed_mps or 0.0
+    if rover.speed_profile is not None:
+        fastest = max(v for _, v in rover.speed_profile)
+    if fastest * scenario.max_time_s > MAX_TRAVEL_M:
+        expected = (
+            f"a run the rover link can follow: speed x max_time_s <= {MAX_TRAVEL_M:g} m "
+            f"(the DBC's position range), here {fastest:g} m/s x {scenario.max_time_s:g} s"
+        )
+        raise top.error("max_time_s", expected, f"{scenario.max_time_s:g}")
 
 
 _TOP_KEYS = (
@@ -174,6 +194,24 @@ class _Range:
 _ANY = _Range()
 _AT_LEAST_0 = _Range(lo=0.0)
 _ABOVE_0 = _Range(lo=0.0, lo_open=True)
+
+# Bounds that keep a run safe to score and finite in time and memory (issue 13), several
+# from the rover link's DBC (a value the wire cannot carry would fail deep in a run):
+MAX_TIME_S = 3600.0
+MIN_PHYSICS_DT_S = 1e-4
+MAX_CAMERA_PX = 4096
+MAX_WAYPOINTS = 1000
+MAX_SPEED_KNOTS = 10_000
+MAX_UAVS = MAX_QUEUE_IDS
+"""The rover's LandingQueue frame holds six ids."""
+MAX_ROVER_SPEED_MPS = 30.0
+"""Within the DBC's velocity signal (±65.5 m/s) with room for the path's turns."""
+MAX_TRAVEL_M = 80_000.0
+"""The DBC's position signal spans ±83.8 km: speed × max_time_s must stay inside it."""
+_WORLD = _Range(-MAX_TRAVEL_M / 2, MAX_TRAVEL_M / 2)
+_HORIZONTAL = _Range(-1000.0, 1000.0)
+_HEIGHT = _Range(0.0, 500.0)
+_ROVER_SPEED = _Range(0.0, MAX_ROVER_SPEED_MPS)
 
 _TYPE_NAMES: dict[type, str] = {
     bool: "a boolean",
@@ -333,6 +371,17 @@ class _Table:
         return value
 
 
+def _bounded_count(t: _Table, name: str, values: Any, most: int, each: _Range | None = None) -> Any:
+    """``values`` (a tuple, or a default) with at most ``most`` entries, pairs within ``each``."""
+    if isinstance(values, tuple) and len(values) > most:
+        raise t.error(name, f"at most {most} entries", f"{len(values)}")
+    if each is not None and isinstance(values, tuple):
+        for i, pair in enumerate(values):
+            if any(v not in each for v in pair):
+                raise t.error(f"{name}[{i}]", each.describe("coordinates"), _show(list(pair)))
+    return values
+
+
 _Reader = Callable[[_Table, str, Any], Any]
 """Reads one key of a table given its default (or ``_REQUIRED``)."""
 
@@ -377,50 +426,52 @@ def _default_of(f: Any) -> Any:
 
 _LANDING: dict[str, _Reader] = {
     "policy": lambda t, name, default: t.choice(name, default, LANDING_POLICIES),
-    "max_yaw_rate_dps": _num(_AT_LEAST_0),
-    "max_accel_mps2": _num(_AT_LEAST_0),
-    "settle_s": _num(_AT_LEAST_0),
-    "headings_deg": lambda t, name, default: t.numbers(name, default, (_ANY,), min_count=1),
+    "max_yaw_rate_dps": _num(_Range(0.0, 360.0)),
+    "max_accel_mps2": _num(_Range(0.0, 50.0)),
+    "settle_s": _num(_Range(0.0, 600.0)),
+    "headings_deg": lambda t, name, default: _bounded_count(
+        t, name, t.numbers(name, default, (_Range(-360.0, 360.0),), min_count=1), 36
+    ),
     "heading_tolerance_deg": _num(_Range(0.0, 180.0, lo_open=True)),
 }
 
 _CAMERA: dict[str, _Reader] = {
-    "width_px": _int(_Range(lo=16)),
-    "height_px": _int(_Range(lo=16)),
+    "width_px": _int(_Range(16, MAX_CAMERA_PX)),
+    "height_px": _int(_Range(16, MAX_CAMERA_PX)),
     "hfov_deg": _num(_Range(1.0, 179.0, lo_open=True, hi_open=True)),
     "tilt_deg": _num(_Range(0.0, 90.0)),
-    "rate_hz": _num(_ABOVE_0),
+    "rate_hz": _num(_Range(0.0, 240.0, lo_open=True)),
 }
 
 _DISTURBANCE: dict[str, _Reader] = {
-    "pixel_noise_px": _num(_AT_LEAST_0),
+    "pixel_noise_px": _num(_Range(0.0, 100.0)),
     "frame_dropout": _num(_Range(0.0, 1.0, hi_open=True)),
-    "wind_mps": _vec(_ANY, _ANY),
-    "gust_std_mps": _num(_AT_LEAST_0),
-    "gust_tau_s": _num(_ABOVE_0),
+    "wind_mps": _vec(_Range(-50.0, 50.0), _Range(-50.0, 50.0)),
+    "gust_std_mps": _num(_Range(0.0, 20.0)),
+    "gust_tau_s": _num(_Range(0.01, 1e4)),
 }
 
 _VEHICLE: dict[str, _Reader] = {
-    "mass_kg": _num(_ABOVE_0),
+    "mass_kg": _num(_Range(0.05, 100.0)),
     "hover_thrust": _num(_Range(0.0, 1.0, lo_open=True, hi_open=True)),
-    "attitude_tau_s": _num(_ABOVE_0),
-    "thrust_tau_s": _num(_ABOVE_0),
+    "attitude_tau_s": _num(_Range(0.005, 5.0)),
+    "thrust_tau_s": _num(_Range(0.005, 5.0)),
     "max_tilt_deg": _num(_Range(0.0, 89.0, lo_open=True)),
-    "max_tilt_rate_dps": _num(_ABOVE_0),
-    "max_yaw_rate_dps": _num(_ABOVE_0),
-    "drag_per_s": _num(_AT_LEAST_0),
-    "max_touchdown_speed_mps": _num(_ABOVE_0),
+    "max_tilt_rate_dps": _num(_Range(0.0, 3600.0, lo_open=True)),
+    "max_yaw_rate_dps": _num(_Range(0.0, 3600.0, lo_open=True)),
+    "drag_per_s": _num(_Range(0.0, 10.0)),
+    "max_touchdown_speed_mps": _num(_Range(0.0, 20.0, lo_open=True)),
 }
 
 _SIM: dict[str, _Reader] = {
-    "physics_dt_s": _num(_Range(0.0, 0.05, lo_open=True)),
-    "control_rate_hz": _num(_ABOVE_0),
+    "physics_dt_s": _num(_Range(MIN_PHYSICS_DT_S, 0.05)),
+    "control_rate_hz": _num(_Range(1.0, 1000.0)),
 }
 
 _UAV: dict[str, _Reader] = {
-    "id": _int(_Range(lo=1)),
-    "offset_m": _vec(_ANY, _ANY, _AT_LEAST_0),
-    "goal_m": _vec(_ANY, _ANY, _AT_LEAST_0),
+    "id": _int(_Range(1, MAX_UAV_ID)),
+    "offset_m": _vec(_HORIZONTAL, _HORIZONTAL, _HEIGHT),
+    "goal_m": _vec(_WORLD, _WORLD, _HEIGHT),
 }
 
 
@@ -494,6 +545,9 @@ def _uavs(top: _Table) -> tuple[UavSpec, ...]:
         raise top.error("uav", expected, "nothing (the key is required)")
     if not isinstance(raw, list) or not raw or not all(isinstance(u, Mapping) for u in raw):
         raise top.error("uav", expected, _show(raw))
+    if len(raw) > MAX_UAVS:
+        expected = f"at most {MAX_UAVS} [[uav]] tables (the rover's landing queue holds {MAX_UAVS})"
+        raise top.error("uav", expected, f"{len(raw)}")
     uavs = tuple(
         _flat(UavSpec, _Table(u, f"uav[{i}]", top.source), _UAV) for i, u in enumerate(raw)
     )
@@ -510,7 +564,7 @@ def _rover(t: _Table) -> RoverSpec:
     t.allow_only([f.name for f in fields(RoverSpec)])
     defaults = {f.name: _default_of(f) for f in fields(RoverSpec)}
     speed_mps, speed_profile = _rover_speed(t, defaults["speed_mps"])
-    pad_size_m = t.number("pad_size_m", defaults["pad_size_m"], _ABOVE_0)
+    pad_size_m = t.number("pad_size_m", defaults["pad_size_m"], _Range(0.1, 10.0))
     body = t.numbers("body_size_m", None, (_ABOVE_0, _ABOVE_0))
     if body is None:
         length, width = defaults["body_size_m"]
@@ -523,7 +577,7 @@ def _rover(t: _Table) -> RoverSpec:
         path=_path(t.table("path", required=True, expected=_PATH_EXPECTED)),
         speed_mps=speed_mps,
         speed_profile=speed_profile,
-        pad_height_m=t.number("pad_height_m", defaults["pad_height_m"], _AT_LEAST_0),
+        pad_height_m=t.number("pad_height_m", defaults["pad_height_m"], _Range(0.0, 5.0)),
         pad_size_m=pad_size_m,
         body_size_m=(body[0], body[1]),
     )
@@ -536,12 +590,16 @@ def _rover_speed(t: _Table, default_mps: float) -> tuple[float | None, tuple[Vec
             "speed_profile", "either rover.speed_mps or rover.speed_profile, not both", "both"
         )
     if "speed_profile" not in t.data:
-        return t.number("speed_mps", default_mps, _AT_LEAST_0), None
+        return t.number("speed_mps", default_mps, _ROVER_SPEED), None
     profile = t.pairs("speed_profile", _REQUIRED, min_count=1)
+    _bounded_count(t, "speed_profile", profile, MAX_SPEED_KNOTS)
     for i, (time_s, speed) in enumerate(profile):
         key = f"speed_profile[{i}]"
-        if speed < 0.0:
-            raise t.error(key, "[t_s, v_mps] with v_mps >= 0", _show(list(profile[i])))
+        if speed not in _ROVER_SPEED or time_s not in _Range(0.0, MAX_TIME_S):
+            expected = (
+                f"[t_s, v_mps] with t_s in [0, {MAX_TIME_S:g}], {_ROVER_SPEED.describe('v_mps')}"
+            )
+            raise t.error(key, expected, _show(list(profile[i])))
         if i > 0 and time_s <= profile[i - 1][0]:
             expected = f"[t_s, v_mps] with t_s > {profile[i - 1][0]:g} (times strictly increase)"
             raise t.error(key, expected, _show(list(profile[i])))
@@ -557,13 +615,16 @@ _PATH_KINDS: dict[str, type] = {
 }
 
 _PATH_READERS: dict[str, _Reader] = {
-    "heading_deg": _num(),
-    "points": lambda t, name, default: t.pairs(name, default, min_count=2),
+    "heading_deg": _num(_Range(-360.0, 360.0)),
+    "points": lambda t, name, default: _bounded_count(
+        t, name, t.pairs(name, default, min_count=2), MAX_WAYPOINTS, _WORLD
+    ),
     "loop": lambda t, name, default: t.flag(name, default),
-    "corner_radius_m": _num(_AT_LEAST_0),
-    "amplitude_m": _num(_AT_LEAST_0),
-    "wavelength_m": _num(_ABOVE_0),
-    "step_length_m": _num(_ABOVE_0),
+    # A sharp corner (radius 0) needs an infinite yaw rate: the rover's motion refuses it.
+    "corner_radius_m": _num(_Range(0.0, 1e4, lo_open=True)),
+    "amplitude_m": _num(_Range(0.0, 1e3)),
+    "wavelength_m": _num(_Range(1.0, 1e5)),
+    "step_length_m": _num(_Range(0.5, 1e4)),
     "step_width_m": _nonzero_num,
 }
 

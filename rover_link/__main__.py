@@ -11,12 +11,13 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
+from rover_link.command_guard import guarded
 from rover_link.daemon import main as daemon_main
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The exit status; the console script passes it to ``sys.exit``."""
-    return daemon_main(sys.argv[1:] if argv is None else argv)
+    return guarded("rover-link", lambda: daemon_main(sys.argv[1:] if argv is None else argv))
 
 
 if __name__ == "__main__":

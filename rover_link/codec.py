@@ -55,10 +55,22 @@ class FrameDecodeError(ValueError):
     """A frame with one of our ids whose content cannot be one of our messages."""
 
 
+PER_UAV_PART = "BO_ 513 UavStatus1:"
+"""Where the DBC's generated per-UAV copies begin (scripts/dbc_per_uav.py): they tell CAN tools
+each UAV's own ids; the codec needs only the base messages above them."""
+
+
 @functools.cache
-def load_dbc(path: Path = DBC_PATH) -> Database:
-    """The message set, parsed once per process (strict: overlapping signals are refused)."""
-    db = cantools.database.load_file(str(path), strict=True)
+def load_dbc(path: Path = DBC_PATH, whole: bool = False) -> Database:
+    """The message set, parsed once per process (strict: overlapping signals are refused).
+
+    Without ``whole``, the per-UAV copies are left out: the same messages, a tenth of the
+    parse time (it is paid by every process that speaks the link).
+    """
+    text = path.read_text(encoding="utf-8")
+    if not whole:
+        text = text.split(PER_UAV_PART, 1)[0]
+    db = cantools.database.load_string(text, database_format="dbc", strict=True)
     assert isinstance(db, Database)
     return db
 

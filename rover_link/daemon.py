@@ -28,6 +28,7 @@ import sys
 import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import replace
+from pathlib import Path
 
 from rover_link.codec import (
     MAX_UAV_ID,
@@ -52,6 +53,7 @@ from rover_link.daemon_config import (
     check_config,
     load_config,
 )
+from rover_link.key_files import generate
 from rover_link.messages import RoverState, UavStatus
 from rover_link.rover_sources import RoverSource, open_rover_source
 from rover_link.systemd_health import LOG_LEVELS, ServiceHealth, configure_logging
@@ -402,6 +404,21 @@ def control_command(path: str, command: str, uav_ids: Sequence[int]) -> int:
     return 0
 
 
+def keygen_command(directory: str, rover: bool, uav_ids: Sequence[int], next_keys: bool) -> int:
+    """``keygen``: new keys for this rover and its UAVs (see ``key_files``); never overwrites."""
+    if not rover and not uav_ids:
+        log.error("rover-link keygen: nothing to make: give --rover and/or --uav ID ...")
+        return EXIT_BAD_CONFIG
+    try:
+        made = generate(Path(directory), rover, uav_ids, next_keys)
+    except (FileExistsError, OSError) as exc:
+        log.error("rover-link keygen: %s", exc)
+        return EXIT_BAD_CONFIG
+    for path in made:
+        print(path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rover-link",
@@ -413,6 +430,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--log-level", default="INFO", choices=LOG_LEVELS, help="least severe level logged"
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    keygen = sub.add_parser(
+        "keygen",
+        help="make this fleet's link keys (rover.key/.pub, uav-<id>.key)",
+        description="Make new random link keys in DIR, mode 0600 (rover.pub 0644); never "
+        "overwrites a key. Copy rover.pub and uav-<id>.key to UAV <id>; keep rover.key on the "
+        "rover. --next makes the keys of a rotation (rover.next.key, uav-<id>.next.key).",
+    )
+    keygen.add_argument("--dir", required=True, help="where the key files go")
+    keygen.add_argument("--rover", action="store_true", help="the rover's signing key pair")
+    keygen.add_argument(
+        "--uav", nargs="+", default=[], type=_uav_id, metavar="UAV_ID", help="UAVs' keys"
+    )
+    keygen.add_argument("--next", action="store_true", help="keys for a rotation (*.next.*)")
+    keygen.add_argument(
+        "--log-level", default=argparse.SUPPRESS, choices=LOG_LEVELS, help=argparse.SUPPRESS
+    )
     for name, text in (
         ("daemon", "run the rover daemon (the systemd service)"),
         ("check-config", "validate a config file and exit: 0 good, 2 bad"),
@@ -452,6 +485,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging(args.log_level)
     if args.command == "check-config":
         return check_config_command(args.config)
+    if args.command == "keygen":
+        return keygen_command(args.dir, args.rover, args.uav, args.next)
     if args.command in ("engage", "disengage", "engaged"):
         command = "status" if args.command == "engaged" else args.command
         return control_command(args.config, command, getattr(args, "uav_ids", ()))

@@ -25,17 +25,19 @@ from companion.offboard.mavsdk_link import MavsdkVehicleLink
 from companion.service.config import ConfigError, load_service_config, parse_service_config
 from companion.service.flight_service import EXIT_OK, FlightService, service_clock
 from emulator.fast_runner import pipeline_config
-from emulator.hil_runner import companion_tables, toml_text
+from emulator.hil_runner import HilKeys, companion_tables, toml_text
 from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_vehicle import EmulatedPx4
 from emulator.px4.modes import HOLD, OFFBOARD, POSCTL
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
 from emulator.scenario import VehicleSpec
 from emulator.scenario_loader import load_scenario
+from rover_link.key_files import generate
 from rover_link.systemd_health import ServiceHealth
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY = "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff"
+ROVER_PUB = "3ccd241cffc9b3618044b97d036d8614593d8b017c340f1dee8773385517654b"  # of KEY as a seed
 HOVER = VehicleSpec().hover_thrust
 
 
@@ -67,6 +69,7 @@ def config_data(port: int, **watchdog) -> dict:
             "bind": "127.0.0.1:0",
             "peers": ["127.0.0.1:9"],
             "key_hex": KEY,
+            "rover_public_key_hex": ROVER_PUB,
         },
         "watchdog": watchdog,
     }
@@ -114,13 +117,13 @@ def test_example_configs_validate_and_errors_name_every_bad_key(tmp_path):
     config = load_service_config(ROOT / "companion/examples/companion-emulator.toml")
     assert config.camera is not None and config.camera.kind == "emulator-stream"
     serial = (ROOT / "companion/examples/companion-px4-serial.toml").read_text()
-    key = tmp_path / "link.key"
-    key.write_text(KEY)
+    generate(tmp_path / "keys", rover=True, uav_ids=[1])  # what rover-link keygen makes
     path = tmp_path / "c.toml"
-    path.write_text(serial.replace('key_file = "link.key"', f'key_file = "{key}"'))
+    path.write_text(serial)
     serial_config = load_service_config(path)
     assert serial_config.vehicle.connection_url == "serial:///dev/ttyAMA0:921600"
-    assert serial_config.rover_link.settings.sender_id == 1  # signs as itself, not as the rover
+    assert serial_config.rover_link.settings.keys.own_id == 1  # MACs as itself, not the rover
+    assert serial_config.rover_link.settings.keys.signing_key is None
 
     data = config_data(14540)
     data["vehicle"]["connection_url"] = "http://nope"
@@ -155,7 +158,8 @@ def test_check_config_exits_2_naming_the_key_and_0_when_good(tmp_path):
 def test_hil_companion_config_builds_the_pipeline_fast_mode_builds():
     scenario = load_scenario(ROOT / "scenarios/paper-9a-two-uav-straight.toml")
     for spec in scenario.uavs:
-        tables = companion_tables(spec, scenario, "truth", 14540, 47801, 47800, KEY, None)
+        keys = HilKeys.generate([spec.id])
+        tables = companion_tables(spec, scenario, "truth", 14540, 47801, 47800, keys, None)
         data = tomllib.loads(toml_text(tables))
         built = parse_service_config(data, "hil.toml", Path(".")).pipeline_config()
         fast = pipeline_config(spec, scenario)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import site
 import subprocess
 import sys
 from pathlib import Path
@@ -82,7 +83,12 @@ def checkout_copy(tmp_path: Path) -> Path:
 
 def _install(source: Path, root: Path, *args: str) -> subprocess.CompletedProcess[str]:
     command = ["bash", str(source / "deploy" / "install.sh"), "--root", str(root), *args]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=240, check=False)
+    # The staged venv holds coopland alone (--no-deps); what install.sh runs with it
+    # (rover-link keygen) finds its dependencies in this interpreter's site-packages.
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(site.getsitepackages())}
+    result = subprocess.run(
+        command, capture_output=True, text=True, timeout=240, check=False, env=env
+    )
     assert result.returncode == 0, f"{command}\n{result.stdout}\n{result.stderr}"
     return result
 
@@ -133,7 +139,16 @@ def test_install_twice_verify_then_uninstall_leaves_nothing_behind(
     )
     for tool in ("rover-link", "companion"):
         assert os.access(staged_root / "opt/coopland/venv/bin" / tool, os.X_OK)
-    assert (etc / "coopland/link.key").stat().st_mode & 0o777 == 0o640
+    keys = etc / "coopland/keys"
+    assert {k.name for k in keys.iterdir()} == {"rover.key", "rover.pub", "uav-1.key", "uav-2.key"}
+    assert all(k.stat().st_mode & 0o777 == 0o600 for k in keys.glob("*.key"))
+    assert (keys / "rover.pub").stat().st_mode & 0o777 == 0o644
+    uid = next(
+        line.split(":")[2]
+        for line in (etc / "passwd").read_text().splitlines()
+        if line.startswith("coopland:")
+    )
+    assert all(k.stat().st_uid == int(uid) for k in keys.iterdir()), "the service reads them"
     # The examples come from the installed packages (package data), not from the checkout.
     shipped = [*(REPO / "companion/examples").glob("*.toml")]
     shipped += [*(REPO / "rover_link/examples").glob("*.toml")]

@@ -21,6 +21,7 @@ from emulator.loopback_ports import free_tcp_port, free_udp_port
 from emulator.mavlink_vehicle import EmulatedPx4
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
 from emulator.scenario import VehicleSpec
+from rover_link.key_files import generate
 
 REPO = Path(__file__).resolve().parents[1]
 FIELD_CONFIG = REPO / "companion/examples/companion-px4-serial.toml"
@@ -55,7 +56,7 @@ def test_retention_removes_old_logs_then_the_oldest_until_the_folder_fits(tmp_pa
 
 def test_the_field_config_records_every_flight_with_retention_and_no_live_view(tmp_path):
     data = tomllib.loads(FIELD_CONFIG.read_text())
-    (tmp_path / "link.key").write_text("00" * 32)
+    generate(tmp_path / "keys", rover=True, uav_ids=[1])  # what rover-link keygen makes
     data["rover_link"]["counter_file"] = str(tmp_path / "counter")
     config = parse_service_config(data, str(FIELD_CONFIG), tmp_path)
     assert config.log.folder == Path("/var/log/coopland")
@@ -67,7 +68,8 @@ def test_the_field_config_records_every_flight_with_retention_and_no_live_view(t
 
 def _config(tmp_path: Path, log: dict | None = None, live: dict | None = None):
     data = tomllib.loads(FIELD_CONFIG.read_text())
-    (tmp_path / "link.key").write_text("00" * 32)
+    if not (tmp_path / "keys").exists():
+        generate(tmp_path / "keys", rover=True, uav_ids=[1])  # what rover-link keygen makes
     data["rover_link"]["counter_file"] = str(tmp_path / "counter")
     data.pop("log", None), data.pop("live", None)
     if log is not None:

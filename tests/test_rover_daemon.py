@@ -29,7 +29,6 @@ from rover_link.rover_sources import RoverSource
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((REPO / "rover_link" / "examples").glob("rover-*.toml"))
-KEY_HEX = "ab" * 32
 
 
 def _run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
@@ -93,7 +92,8 @@ def _emulator_config(tmp_path: Path, peer_port: int) -> Path:
 def test_shipped_rover_configs_pass_check_config(tmp_path: Path, example: Path) -> None:
     config = tmp_path / example.name
     config.write_text(example.read_text())
-    (tmp_path / "link.key").write_text(KEY_HEX + "\n")  # what install.sh creates next to it
+    made = _run_cli("keygen", "--dir", str(tmp_path / "keys"), "--rover", "--uav", "1", "2")
+    assert made.returncode == 0, made.stderr  # what install.sh runs
     result = _run_cli("check-config", "--config", str(config))
     assert result.returncode == 0, result.stderr
     assert f"{config}: ok" in result.stderr

@@ -11,19 +11,22 @@ import socket
 
 import pytest
 import serial
+from link_fixtures import fleet, radio_link
 
 from companion.landing.automaton import AutomatonConfig, LandingAutomaton
 from companion.rover_client import RoverLinkClient
 from rover_link.codec import RoverLinkCodec
+from rover_link.freshness_counter import PacketCounter
+from rover_link.link_security import ROVER_ID
 from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
 from rover_link.transports import Frame, TransportError, transport_class
 from rover_link.transports.can_transport import CanSettings, CanTransport
-from rover_link.transports.radio_framing import PacketCounter, PacketOpener, PacketSealer
+from rover_link.transports.radio_framing import PacketOpener, PacketSealer
 from rover_link.transports.serial_radio import SerialRadioTransport, stuff
 from rover_link.transports.udp_radio import UdpRadioTransport, UdpSettings
 
-KEY = bytes(range(32))
-OTHER_KEY = bytes(range(1, 33))
+KEYS = fleet([1, 2, 3, 7])
+OTHER = fleet([7])  # a second fleet: its rover's signatures mean nothing to ours
 LOOPBACK = "127.0.0.1"
 WAIT_S = 2.0
 FRAME = Frame(0x100, b"\x01\x02\x03")
@@ -35,9 +38,15 @@ def _flip_bit(packet: bytes, index: int) -> bytes:
     return packet[:index] + bytes([packet[index] ^ 0x10]) + packet[index + 1 :]
 
 
-async def _udp(sender_id, peers=()):
-    settings = UdpSettings(bind=(LOOPBACK, 0), peers=tuple(peers), key=KEY, sender_id=sender_id)
+async def _udp(own_id, peers=(), one_way=False):
+    settings = UdpSettings(
+        bind=(LOOPBACK, 0), peers=tuple(peers), keys=KEYS[own_id], one_way=one_way
+    )
     return await UdpRadioTransport.open(settings)
+
+
+def _rover_sealer(keys=KEYS[ROVER_ID], start=1):
+    return PacketSealer(radio_link(keys, start))
 
 
 async def _drain(transport, timeout_s=0.3):
@@ -50,36 +59,16 @@ async def _drain(transport, timeout_s=0.3):
 # -- the packet format on its own ----------------------------------------------------------------
 
 
-def test_sealed_packet_opens_with_the_same_key_only():
-    packet = PacketSealer(KEY, 3, PacketCounter(start=1)).seal([FRAME, Frame(0x7FF, b"")])
-    assert PacketOpener(KEY).open(packet) == [FRAME, Frame(0x7FF, b"")]
-    wrong = PacketOpener(OTHER_KEY)
-    assert wrong.open(packet) is None
-    assert wrong.stats.forged == 1
-
-
-def test_replay_window_accepts_reordered_packets_once():
-    sealer, opener = PacketSealer(KEY, 3, PacketCounter(start=100)), PacketOpener(KEY)
-    p100, p101, p102 = (sealer.seal([FRAME]) for _ in range(3))
-    assert opener.open(p102) is not None
-    assert opener.open(p100) is not None  # late but never seen: Wi-Fi reordered it
-    assert opener.open(p101) is not None
-    assert opener.open(p100) is None
-    assert (opener.stats.accepted, opener.stats.replayed) == (3, 1)
-
-
-def test_a_counter_older_than_the_window_is_a_replay():
-    old = PacketSealer(KEY, 3, PacketCounter(start=10)).seal([FRAME])
-    opener = PacketOpener(KEY)
-    assert opener.open(PacketSealer(KEY, 3, PacketCounter(start=1000)).seal([FRAME])) is not None
-    assert opener.open(old) is None
-    assert opener.stats.replayed == 1
-
-
-def test_counters_are_per_sender():
-    opener = PacketOpener(KEY)
-    assert opener.open(PacketSealer(KEY, 1, PacketCounter(start=500)).seal([FRAME])) is not None
-    assert opener.open(PacketSealer(KEY, 2, PacketCounter(start=5)).seal([FRAME])) is not None
+def test_a_radio_packet_opens_for_the_fleet_it_was_signed_for_only():
+    sealer = _rover_sealer()
+    ours = PacketOpener(radio_link(KEYS[1], one_way=True))
+    theirs = PacketOpener(radio_link(OTHER[7], one_way=True))
+    assert ours.open(sealer.seal([FRAME, Frame(0x7FF, b"")])) is None  # not a rover frame
+    assert ours.stats.role == 1
+    good = sealer.seal([FRAME])
+    assert ours.open(good) == [FRAME]
+    assert theirs.open(good) is None
+    assert theirs.stats.forged == 1
 
 
 def test_counter_file_keeps_counters_rising_across_a_restart_with_the_clock_behind(tmp_path):
@@ -95,10 +84,11 @@ def test_counter_file_keeps_counters_rising_across_a_restart_with_the_clock_behi
 
 @pytest.mark.asyncio
 async def test_udp_frames_sent_together_arrive_in_one_datagram_in_order():
-    receiver = await _udp(sender_id=1)
-    sender = await _udp(sender_id=0, peers=[receiver.local_address])
+    receiver = await _udp(1, one_way=True)
+    sender = await _udp(ROVER_ID, peers=[receiver.local_address])
     try:
-        frames = [Frame(0x100 + k, bytes([k])) for k in range(7)]
+        ids = [0x100, 0x101, 0x102, 0x110, 0x111, 0x112, 0x113, 0x114]
+        frames = [Frame(i, bytes([k])) for k, i in enumerate(ids)]
         await sender.send_all(frames)
         got = [await receiver.recv(WAIT_S) for _ in frames]
         assert got == frames
@@ -111,12 +101,12 @@ async def test_udp_frames_sent_together_arrive_in_one_datagram_in_order():
 
 @pytest.mark.asyncio
 async def test_udp_drops_and_counts_forged_replayed_truncated_and_corrupted_datagrams():
-    receiver = await _udp(sender_id=0)
+    receiver = await _udp(7, one_way=True)
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        genuine_sender = PacketSealer(KEY, 7, PacketCounter(start=1))
+        genuine_sender = _rover_sealer()
         genuine = genuine_sender.seal([FRAME])
-        forged = PacketSealer(OTHER_KEY, 7, PacketCounter(start=2)).seal([Frame(0x100, b"\xff")])
+        forged = _rover_sealer(OTHER[ROVER_ID], start=2).seal([Frame(0x100, b"\xff")])
         flipped = _flip_bit(genuine_sender.seal([FRAME]), 16)
         truncated = genuine_sender.seal([FRAME])[:-6]
         for datagram in (genuine, forged, genuine, truncated, flipped):
@@ -134,10 +124,10 @@ async def test_udp_drops_and_counts_forged_replayed_truncated_and_corrupted_data
 async def test_udp_bit_flip_with_a_recomputed_crc_is_caught_by_the_mac():
     import zlib
 
-    receiver = await _udp(sender_id=0)
+    receiver = await _udp(7, one_way=True)
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        body = _flip_bit(PacketSealer(KEY, 7, PacketCounter(start=1)).seal([FRAME]), 16)[:-4]
+        body = _flip_bit(_rover_sealer().seal([FRAME]), 10)[:-4]
         attacker.sendto(body + zlib.crc32(body).to_bytes(4, "big"), receiver.local_address)
         assert await _drain(receiver) == []
         assert receiver.stats.forged == 1
@@ -148,7 +138,7 @@ async def test_udp_bit_flip_with_a_recomputed_crc_is_caught_by_the_mac():
 
 @pytest.mark.asyncio
 async def test_udp_transport_does_not_hear_its_own_packets():
-    node = await _udp(sender_id=4)
+    node = await _udp(ROVER_ID)
     node.peers = (node.local_address,)  # as a Wi-Fi broadcast comes back to its sender
     try:
         await node.send(FRAME)
@@ -160,7 +150,7 @@ async def test_udp_transport_does_not_hear_its_own_packets():
 
 @pytest.mark.asyncio
 async def test_udp_recv_on_a_silent_link_returns_none_in_time():
-    node = await _udp(sender_id=1)
+    node = await _udp(1)
     try:
         loop = asyncio.get_running_loop()
         started = loop.time()
@@ -172,7 +162,7 @@ async def test_udp_recv_on_a_silent_link_returns_none_in_time():
 
 @pytest.mark.asyncio
 async def test_udp_send_after_close_is_refused():
-    node = await _udp(sender_id=1, peers=[(LOOPBACK, 9)])
+    node = await _udp(1, peers=[(LOOPBACK, 9)])
     await node.close()
     await node.close()
     with pytest.raises(TransportError):
@@ -185,11 +175,11 @@ async def test_udp_send_after_close_is_refused():
 @pytest.mark.asyncio
 async def test_serial_drops_and_counts_forged_replayed_truncated_and_corrupted_packets():
     port = serial.serial_for_url("loop://", timeout=0.05)
-    radio = SerialRadioTransport(port, KEY, sender_id=0)
+    radio = SerialRadioTransport(port, radio_link(KEYS[7], one_way=True))
     try:
-        other = PacketSealer(KEY, 7, PacketCounter(start=1))
+        other = _rover_sealer()
         genuine = other.seal([FRAME])
-        forged = PacketSealer(OTHER_KEY, 7, PacketCounter(start=2)).seal([FRAME])
+        forged = _rover_sealer(OTHER[ROVER_ID], start=2).seal([FRAME])
         flipped = _flip_bit(other.seal([FRAME]), 20)
         truncated = other.seal([FRAME])[:-5]
         later = other.seal([Frame(0x101, b"\x09")])
@@ -210,7 +200,7 @@ async def test_serial_drops_and_counts_forged_replayed_truncated_and_corrupted_p
 @pytest.mark.asyncio
 async def test_serial_radio_echo_of_its_own_packet_is_not_delivered():
     port = serial.serial_for_url("loop://", timeout=0.05)
-    radio = SerialRadioTransport(port, KEY, sender_id=0)
+    radio = SerialRadioTransport(port, radio_link(KEYS[ROVER_ID]))
     try:
         await radio.send_all([FRAME, FRAME])
         assert await radio.recv(0.3) is None
@@ -223,10 +213,12 @@ async def test_serial_radio_echo_of_its_own_packet_is_not_delivered():
 async def test_serial_radio_opens_a_pyserial_url_from_settings():
     from rover_link.transports.serial_radio import SerialSettings
 
-    radio = await SerialRadioTransport.open(SerialSettings("loop://", 57600, KEY, sender_id=0))
+    keys = KEYS[3]
+    radio = await SerialRadioTransport.open(SerialSettings("loop://", 57600, keys))
     try:
-        radio.port.write(stuff(PacketSealer(KEY, 3, PacketCounter(start=1)).seal([FRAME])))
-        assert await radio.recv(WAIT_S) == FRAME
+        radio.port.write(stuff(_rover_sealer().seal([FRAME])))  # not heard by the rover yet
+        assert await radio.recv(0.3) is None
+        assert radio.stats.stale == 1
     finally:
         await radio.close()
 
@@ -234,14 +226,31 @@ async def test_serial_radio_opens_a_pyserial_url_from_settings():
 # -- CAN on python-can's virtual bus -------------------------------------------------------------
 
 
-def _virtual():
-    return CanSettings(interface="virtual", channel=f"coopland-test-{next(_channels)}")
+def _virtual(channel=None):
+    channel = channel or f"coopland-test-{next(_channels)}"
+    return {
+        own: CanSettings(keys=KEYS[own], interface="virtual", channel=channel)
+        for own in (ROVER_ID, 1, 2)
+    }
+
+
+async def _can_pair(uav_id=1):
+    """The rover and a UAV on one virtual bus, past the handshake (each heard the other)."""
+    settings = _virtual()
+    rover, uav = (
+        await CanTransport.open(settings[ROVER_ID]),
+        await CanTransport.open(settings[uav_id]),
+    )
+    await rover.send_all(CODEC.encode_flag(LandingFlag(0.0, False, None, (), seq=0)))
+    await uav.recv(0.2)  # refused (not heard yet), but the UAV learns the rover's FV
+    await uav.send(CODEC.encode_status(UavStatus(0.0, uav_id, UavPhase.IDLE, seq=0)))
+    assert await rover.recv(WAIT_S) is not None
+    return rover, uav
 
 
 @pytest.mark.asyncio
-async def test_can_frames_cross_a_virtual_bus():
-    settings = _virtual()
-    rover, uav = await CanTransport.open(settings), await CanTransport.open(settings)
+async def test_can_frames_cross_a_virtual_bus_only_with_their_authenticator():
+    rover, uav = await _can_pair()
     try:
         frames = CODEC.encode_flag(LandingFlag(1.0, True, 2, (2, 1), seq=3))
         await rover.send_all(frames)
@@ -274,8 +283,7 @@ class _Clock:
 
 @pytest.mark.asyncio
 async def test_client_holds_when_the_link_goes_silent():
-    settings = _virtual()
-    rover, uav_side = await CanTransport.open(settings), await CanTransport.open(settings)
+    rover, uav_side = await _can_pair()
     clock = _Clock()
     automaton = LandingAutomaton(1, AutomatonConfig())
     try:
@@ -300,8 +308,7 @@ async def test_client_holds_when_the_link_goes_silent():
 
 @pytest.mark.asyncio
 async def test_client_reports_its_phase_to_the_rover():
-    settings = _virtual()
-    rover, uav_side = await CanTransport.open(settings), await CanTransport.open(settings)
+    rover, uav_side = await _can_pair(uav_id=2)
     try:
         client = RoverLinkClient(uav_side, uav_id=2, max_age_s=0.5)
         await client.report(UavPhase.LANDED)

@@ -39,6 +39,9 @@ from companion.flight_log.topics import CONFIG, KIND_TYPES, Channel
 
 # What a crash-cut tail looks like to the mcap stream reader.
 _CUT_TAIL = (McapError, struct.error, ValueError, zstandard.ZstdError)
+# What a damaged record looks like once read (issue 13: bytes flipped or cut in the middle of
+# a file whose summary survived): its payload does not decode. Replay stops there.
+_DAMAGED = (*_CUT_TAIL, KeyError, IndexError, TypeError, UnicodeDecodeError, EOFError)
 _SEGMENT_STEM = re.compile(r"^(?P<base>.*)_(?P<index>\d{3})$")
 RawMessage = tuple[McapSchema | None, McapChannel, Message]
 
@@ -120,13 +123,16 @@ class FlightLog:
                         raise LogReadError(f"{p}: not an MCAP file (or cut before its header)")
             self.segments = [Segment(p, _summary_present(p)) for p in paths]
             self.metadata = self._read_metadata(self.segments[0])
-        except (McapError, struct.error) as error:
-            raise LogReadError(f"{self.path}: not a readable MCAP file ({error})") from error
+        except LogReadError:
+            raise
+        except (*_DAMAGED, OSError) as error:
+            what = error or type(error).__name__
+            raise LogReadError(f"{self.path}: not a readable MCAP file ({what})") from error
 
     @property
     def complete(self) -> bool:
-        """Every segment was finished (closed cleanly); False after a crash."""
-        return all(s.indexed for s in self.segments)
+        """Every segment was finished (closed cleanly) and read whole; False after a crash."""
+        return all(s.indexed and s.cut_at is None for s in self.segments)
 
     @property
     def paths(self) -> list[Path]:
@@ -135,15 +141,16 @@ class FlightLog:
     @staticmethod
     def _read_metadata(segment: Segment) -> dict[str, str]:
         with open(segment.path, "rb") as f:
-            if segment.indexed:
-                records: Iterator[Any] = iter(make_reader(f).iter_metadata())
-            else:
-                records = StreamReader(f).records
             try:
+                records: Iterator[Any]
+                if segment.indexed:
+                    records = iter(make_reader(f).iter_metadata())
+                else:
+                    records = StreamReader(f).records
                 for record in records:
                     if isinstance(record, Metadata) and record.name == METADATA_NAME:
                         return dict(record.metadata)
-            except _CUT_TAIL:
+            except _DAMAGED:
                 pass
         return {}
 
@@ -162,7 +169,7 @@ class FlightLog:
                     elif isinstance(record, Message):
                         channel = channels[record.channel_id]
                         out.append((schemas.get(channel.schema_id), channel, record))
-            except _CUT_TAIL as error:
+            except _DAMAGED as error:
                 segment.cut_at = f"byte {f.tell()}: {error or type(error).__name__}"
             else:
                 segment.cut_at = "end of file without a summary"
@@ -182,16 +189,28 @@ class FlightLog:
         known: dict[int, Channel | None] = {}
         for segment in self.segments:
             known.clear()  # channel ids are per file
-            for _, mcap_channel, message in self._raw(segment):
-                channel = known.get(mcap_channel.id, ...)
-                if channel is ...:
-                    channel = Channel.from_metadata(mcap_channel.topic, dict(mcap_channel.metadata))
-                    known[mcap_channel.id] = channel
-                if channel is None or (wanted is not None and channel.kind not in wanted):
-                    continue
-                yield LogMessage(
-                    channel, message.log_time, message.sequence, _decode(channel, message.data)
-                )
+            raw = self._raw(segment)
+            while True:
+                # A damaged record ends the log there: what came before is replayed, and
+                # ``cut_at`` says where it stopped (never a traceback, issue 13).
+                try:
+                    item = next(raw, None)
+                    if item is None:
+                        break
+                    _, mcap_channel, message = item
+                    channel = known.get(mcap_channel.id, ...)
+                    if channel is ...:
+                        metadata = dict(mcap_channel.metadata)
+                        channel = Channel.from_metadata(mcap_channel.topic, metadata)
+                        known[mcap_channel.id] = channel
+                    if channel is None or (wanted is not None and channel.kind not in wanted):
+                        continue
+                    decoded = _decode(channel, message.data)
+                except _DAMAGED as error:
+                    why = " ".join(str(error).split()) or type(error).__name__
+                    segment.cut_at = f"a damaged record: {why}"
+                    return
+                yield LogMessage(channel, message.log_time, message.sequence, decoded)
 
     def configs(self) -> dict[int, ConfigRecord]:
         """Each UAV's recorded pipeline configuration (the first one logged)."""

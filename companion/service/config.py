@@ -14,7 +14,7 @@ validated figures into the ``PipelineConfig`` the pipeline takes.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +35,6 @@ from rover_link.daemon_config import (
     link_settings,
     read_toml,
 )
-from rover_link.transports.serial_radio import SerialSettings
-from rover_link.transports.udp_radio import UdpSettings
 
 __all__ = [
     "ConfigError",
@@ -247,8 +245,8 @@ def _vehicle(t: ConfigTable) -> VehicleSettings:
     settings = VehicleSettings(
         connection_url=url,
         system_id=system_id,
-        connect_timeout_s=t.number("connect_timeout_s", 30.0, 0.0, low_open=True),
-        ready_timeout_s=t.number("ready_timeout_s", 30.0, 0.0, low_open=True),
+        connect_timeout_s=t.number("connect_timeout_s", 30.0, 0.0, low_open=True, high=600.0),
+        ready_timeout_s=t.number("ready_timeout_s", 30.0, 0.0, low_open=True, high=600.0),
         hover_thrust=t.number("hover_thrust", 0.5, 0.0, low_open=True, high=0.9),
         max_tilt_deg=t.number("max_tilt_deg", 35.0, 0.0, low_open=True, high=60.0),
     )
@@ -262,11 +260,11 @@ def _mission(t: ConfigTable) -> MissionSettings:
     settings = MissionSettings(
         uav_id=t.integer("uav_id", None, 1, 255),  # type: ignore[arg-type]
         estimator=estimator,
-        station_behind_m=t.number("station_behind_m", None),
-        station_left_m=t.number("station_left_m", None),
-        station_height_m=t.number("station_height_m", None, 0.0, low_open=True),
+        station_behind_m=t.number("station_behind_m", None, -100.0, high=100.0),
+        station_left_m=t.number("station_left_m", None, -100.0, high=100.0),
+        station_height_m=t.number("station_height_m", None, 0.0, low_open=True, high=120.0),
         goal_m=None if goal is None else (goal[0], goal[1], goal[2]),
-        goal_radius_m=t.number("goal_radius_m", 1.0, 0.0, low_open=True),
+        goal_radius_m=t.number("goal_radius_m", 1.0, 0.0, low_open=True, high=100.0),
         control_rate_hz=t.number("control_rate_hz", 50.0, 1.0, high=500.0),
         status_rate_hz=t.number("status_rate_hz", 5.0, 0.1, high=50.0),
         output=t.text("output", "setpoints", OUTPUTS),
@@ -280,12 +278,12 @@ def _mission(t: ConfigTable) -> MissionSettings:
 def _vision(t: ConfigTable) -> VisionSettings:
     d = VisionSettings()
     settings = VisionSettings(
-        width_px=t.integer("width_px", d.width_px, 16, 8192),
-        height_px=t.integer("height_px", d.height_px, 16, 8192),
+        width_px=t.integer("width_px", d.width_px, 16, 4096),
+        height_px=t.integer("height_px", d.height_px, 16, 4096),
         hfov_deg=t.number("hfov_deg", d.hfov_deg, 1.0, high=170.0),
         tilt_deg=t.number("tilt_deg", d.tilt_deg, 0.0, high=90.0),
-        pad_height_m=t.number("pad_height_m", d.pad_height_m, 0.0),
-        pixel_noise_px=t.number("pixel_noise_px", d.pixel_noise_px, 0.0),
+        pad_height_m=t.number("pad_height_m", d.pad_height_m, 0.0, high=5.0),
+        pixel_noise_px=t.number("pixel_noise_px", d.pixel_noise_px, 0.0, high=100.0),
     )
     t.close(tuple(sorted(t.used)))
     return settings
@@ -294,10 +292,10 @@ def _vision(t: ConfigTable) -> VisionSettings:
 def _watchdog(t: ConfigTable) -> WatchdogConfig:
     d = WatchdogConfig()
     settings = WatchdogConfig(
-        max_setpoint_age_s=t.number("max_setpoint_age_s", d.max_setpoint_age_s, 0.0, True),
-        max_frame_age_s=t.number("max_frame_age_s", d.max_frame_age_s, 0.0, True),
-        max_telemetry_age_s=t.number("max_telemetry_age_s", d.max_telemetry_age_s, 0.0, True),
-        hold_timeout_s=t.number("hold_timeout_s", d.hold_timeout_s, 0.0, True),
+        max_setpoint_age_s=t.number("max_setpoint_age_s", d.max_setpoint_age_s, 0.0, True, 1.0),
+        max_frame_age_s=t.number("max_frame_age_s", d.max_frame_age_s, 0.0, True, 2.0),
+        max_telemetry_age_s=t.number("max_telemetry_age_s", d.max_telemetry_age_s, 0.0, True, 2.0),
+        hold_timeout_s=t.number("hold_timeout_s", d.hold_timeout_s, 0.0, True, 30.0),
         climb_thrust_margin=t.number("climb_thrust_margin", d.climb_thrust_margin, 0.0, high=0.3),
     )
     t.close(tuple(sorted(t.used)))
@@ -315,10 +313,10 @@ def _log(t: ConfigTable, config_dir: Path) -> LogSettings:
         if raw_rate != "all":
             t.error("frame_rate_hz", 'a rate in Hz >= 0, or "all"', raw_rate)
     else:
-        rate = t.number("frame_rate_hz", d.frame_rate_hz or 0.0, 0.0)
+        rate = t.number("frame_rate_hz", d.frame_rate_hz or 0.0, 0.0, high=240.0)
 
     def optional_size(key: str) -> float | None:
-        return t.number(key, 0.0, 0.0, low_open=True) if key in t.data else None
+        return t.number(key, 0.0, 0.0, low_open=True, high=1e6) if key in t.data else None
 
     max_mb, keep_mb, keep_days = (
         optional_size(k) for k in ("max_size_mb", "keep_total_mb", "keep_days")
@@ -365,13 +363,9 @@ def parse_service_config(data: Mapping[str, Any], source: str, config_dir: Path)
     top = ConfigTable(data, "", errors, source)
     vehicle = _vehicle(top.table("vehicle"))
     mission = _mission(top.table("mission"))
-    link_table = top.table("rover_link")
-    link = link_settings(link_table, config_dir)
-    if "sender_id" not in link_table.data and isinstance(
-        link.settings, UdpSettings | SerialSettings
-    ):
-        # A UAV signs its radio packets with its own id unless told otherwise.
-        link = replace(link, settings=replace(link.settings, sender_id=mission.uav_id))
+    # The link's role is this UAV: it MACs with its own key and trusts the rover's public key.
+    uav_id = mission.uav_id if 1 <= mission.uav_id <= 255 else 1
+    link = link_settings(top.table("rover_link"), config_dir, uav_id)
     vision = _vision(top.table("vision", required=False))
     watchdog = _watchdog(top.table("watchdog", required=False))
     log_settings = _log(top.table("log", required=False), config_dir)

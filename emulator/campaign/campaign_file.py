@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from emulator.scenario_loader import FILE_KEY, ScenarioError, parse_scenario
+from rover_link.config_table import read_bounded
 
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 
@@ -104,15 +105,17 @@ def load_campaign(path: str | Path) -> CampaignSpec:
 
 def _read_toml(path: Path, source: str, what: str) -> dict[str, Any]:
     try:
-        return tomllib.loads(path.read_bytes().decode("utf-8"))
+        return tomllib.loads(read_bounded(path).decode("utf-8"))
     except FileNotFoundError:
         raise CampaignError(source, FILE_KEY, f"an existing {what}", "no such file") from None
     except UnicodeDecodeError as exc:
         raise CampaignError(source, FILE_KEY, "a UTF-8 text file", str(exc)) from None
     except OSError as exc:
-        raise CampaignError(source, FILE_KEY, "a readable file", exc.strerror) from None
+        raise CampaignError(source, FILE_KEY, "a readable file", exc.strerror or str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(source, FILE_KEY, "valid TOML", str(exc)) from None
+    except RecursionError:
+        raise CampaignError(source, FILE_KEY, "valid TOML", "arrays nested too deeply") from None
 
 
 def _integer(data: Mapping[str, Any], key: str, default: int, least: int, source: str) -> int:

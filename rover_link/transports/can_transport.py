@@ -1,7 +1,9 @@
 """The rover link on a CAN bus via python-can: SocketCAN ``can0`` on the Pi, ``virtual`` in tests.
 
-CAN needs no sealing: the bus is wired inside the vehicle stack, and every
-frame already has a hardware CRC. python-can's Notifier delivers received
+A bus is no proof of origin: any node on it (or anything spliced into it) can
+send any identifier, so the link is secured the SecOC way (``secoc_can``):
+what is sent carries its authenticator frames, and ``recv`` returns only
+frames an authenticator vouched for. python-can's Notifier delivers received
 frames into the event loop (from the socket's file descriptor on SocketCAN,
 from a short-timeout thread on ``virtual``), so no wait blocks the loop.
 """
@@ -9,21 +11,43 @@ from a short-timeout thread on ``virtual``), so no wait blocks the loop.
 from __future__ import annotations
 
 import asyncio
+from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Self
 
 import can
 
+from rover_link.freshness_counter import PacketCounter
+from rover_link.link_security import MAX_FRAMES, LinkKeys, SecureLink
 from rover_link.transports.base import Frame, Transport, TransportError
+from rover_link.transports.secoc_can import (
+    MAC_BYTES,
+    TRANSPORT,
+    SecOcReceiver,
+    SecOcSender,
+    SecOcStats,
+)
 
 NOTIFIER_POLL_S = 0.1
 
 
 @dataclass(frozen=True)
 class CanSettings:
+    keys: LinkKeys
     interface: str = "socketcan"
     channel: str = "can0"
     bitrate: int | None = None
+    counter_file: Path | None = None
+
+
+def secoc_link(keys: LinkKeys, counter_file: Path | None) -> SecureLink:
+    try:
+        counter = PacketCounter(state_file=counter_file)
+    except (OSError, ValueError) as exc:
+        raise TransportError(f"can: counter file: {exc}") from exc
+    return SecureLink(keys, counter, TRANSPORT, MAC_BYTES)
 
 
 class CanTransport(Transport):
@@ -31,16 +55,24 @@ class CanTransport(Transport):
 
     name = "can"
 
-    def __init__(self, bus: can.BusABC) -> None:
+    def __init__(self, bus: can.BusABC, link: SecureLink) -> None:
         self.bus = bus
+        self._sender = SecOcSender(link)
+        self._receiver = SecOcReceiver(link)
+        self._released: deque[Frame] = deque()
         self._reader = can.AsyncBufferedReader()
         self._notifier = can.Notifier(
             bus, [self._reader], timeout=NOTIFIER_POLL_S, loop=asyncio.get_running_loop()
         )
         self._closed = False
 
+    @property
+    def stats(self) -> SecOcStats:
+        return self._receiver.stats
+
     @classmethod
     async def open(cls, settings: CanSettings) -> Self:
+        link = secoc_link(settings.keys, settings.counter_file)
         options: dict[str, object] = {"interface": settings.interface, "channel": settings.channel}
         if settings.bitrate is not None:
             options["bitrate"] = settings.bitrate
@@ -49,9 +81,18 @@ class CanTransport(Transport):
         except (can.CanError, OSError, ValueError) as exc:
             where = f"{settings.interface}:{settings.channel}"
             raise TransportError(f"can: cannot open {where}: {exc}") from exc
-        return cls(bus)
+        return cls(bus, link)
 
     async def send(self, frame: Frame) -> None:
+        await self.send_all([frame])
+
+    async def send_all(self, frames: Sequence[Frame]) -> None:
+        """The frames, then their authenticator (``secoc_can``), in this order on the bus."""
+        for start in range(0, len(frames), MAX_FRAMES):
+            for frame in self._sender.secure(list(frames[start : start + MAX_FRAMES])):
+                self._send_one(frame)
+
+    def _send_one(self, frame: Frame) -> None:
         if self._closed:
             raise TransportError("can: closed")
         message = can.Message(
@@ -64,6 +105,17 @@ class CanTransport(Transport):
             raise TransportError(f"can: send {frame.arbitration_id:#x} failed: {exc}") from exc
 
     async def recv(self, timeout_s: float) -> Frame | None:
+        """The next authenticated frame, or ``None`` if none within ``timeout_s``."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while not self._released:
+            frame = await self._recv_raw(deadline - loop.time())
+            if frame is None:
+                return None
+            self._released.extend(self._receiver.feed(frame))
+        return self._released.popleft()
+
+    async def _recv_raw(self, timeout_s: float) -> Frame | None:
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
         while True:

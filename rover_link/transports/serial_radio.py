@@ -24,14 +24,15 @@ from typing import Self
 import serial
 from cobs import cobs
 
+from rover_link.link_security import LinkKeys, SecureLink
 from rover_link.transports.base import Frame, Transport, TransportError
 from rover_link.transports.radio_framing import (
     MAX_FRAMES_PER_PACKET,
-    PacketCounter,
     PacketOpener,
     PacketSealer,
     RadioStats,
 )
+from rover_link.transports.udp_radio import secure_link
 
 log = logging.getLogger(__name__)
 
@@ -46,8 +47,7 @@ QUEUE_FRAMES = 1024
 class SerialSettings:
     port: str
     baud: int
-    key: bytes
-    sender_id: int
+    keys: LinkKeys
     counter_file: Path | None = None
 
 
@@ -90,16 +90,10 @@ class SerialRadioTransport(Transport):
 
     name = "serial"
 
-    def __init__(
-        self,
-        port: serial.SerialBase,
-        key: bytes,
-        sender_id: int,
-        counter: PacketCounter | None = None,
-    ) -> None:
+    def __init__(self, port: serial.SerialBase, link: SecureLink) -> None:
         self.port = port
-        self._opener = PacketOpener(key, own_sender_id=sender_id)
-        self._sealer = PacketSealer(key, sender_id, counter)
+        self._opener = PacketOpener(link)
+        self._sealer = PacketSealer(link)
         self._splitter = PacketSplitter(self._opener)
         self._frames: asyncio.Queue[Frame] = asyncio.Queue(QUEUE_FRAMES)
         self._write_lock = asyncio.Lock()
@@ -120,8 +114,12 @@ class SerialRadioTransport(Transport):
             )
         except (serial.SerialException, ValueError) as exc:
             raise TransportError(f"serial radio: cannot open {settings.port}: {exc}") from exc
-        counter = PacketCounter(state_file=settings.counter_file)
-        return cls(port, settings.key, settings.sender_id, counter)
+        try:
+            link = secure_link(settings.keys, settings.counter_file)
+        except TransportError:
+            await asyncio.to_thread(port.close)
+            raise
+        return cls(port, link)
 
     @property
     def stats(self) -> RadioStats:

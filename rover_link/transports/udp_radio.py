@@ -16,10 +16,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Self
 
+from rover_link.freshness_counter import PacketCounter
+from rover_link.link_security import LinkKeys, SecureLink
 from rover_link.transports.base import Frame, Transport, TransportError
 from rover_link.transports.radio_framing import (
+    MAC_BYTES,
     MAX_FRAMES_PER_PACKET,
-    PacketCounter,
+    TRANSPORT,
     PacketOpener,
     PacketSealer,
     RadioStats,
@@ -36,10 +39,20 @@ CLOSE_TIMEOUT_S = 1.0
 class UdpSettings:
     bind: Address
     peers: tuple[Address, ...]
-    key: bytes
-    sender_id: int
+    keys: LinkKeys
     allow_broadcast: bool = False
     counter_file: Path | None = None
+    one_way: bool = False
+    """A receiver that never answers (the emulator's rover-state feed): see link_security."""
+
+
+def secure_link(keys: LinkKeys, counter_file: Path | None, one_way: bool = False) -> SecureLink:
+    """The radio's end of the secured link, its FVs kept rising in ``counter_file``."""
+    try:
+        counter = PacketCounter(state_file=counter_file)
+    except (OSError, ValueError) as exc:
+        raise TransportError(f"radio: counter file: {exc}") from exc
+    return SecureLink(keys, counter, TRANSPORT, MAC_BYTES, one_way=one_way)
 
 
 class _Receiver(asyncio.DatagramProtocol):
@@ -67,7 +80,7 @@ class _Receiver(asyncio.DatagramProtocol):
 
 
 class UdpRadioTransport(Transport):
-    """Sends every packet to each of ``peers``; hears anyone who holds the key."""
+    """Sends every packet to each of ``peers``; passes on what ``link_security`` accepts."""
 
     name = "udp"
 
@@ -85,9 +98,8 @@ class UdpRadioTransport(Transport):
 
     @classmethod
     async def open(cls, settings: UdpSettings) -> Self:
-        opener = PacketOpener(settings.key, own_sender_id=settings.sender_id)
-        counter = PacketCounter(state_file=settings.counter_file)
-        sealer = PacketSealer(settings.key, settings.sender_id, counter)
+        link = secure_link(settings.keys, settings.counter_file, settings.one_way)
+        opener, sealer = PacketOpener(link), PacketSealer(link)
         loop = asyncio.get_running_loop()
         try:
             endpoint, receiver = await loop.create_datagram_endpoint(
