@@ -83,13 +83,18 @@ def vehicle_at(port: int, z: float, **kwargs) -> EmulatedPx4:
 
 
 def field_config_data(port: int, tmp_path: Path) -> dict:
-    """The shipped field config, with only its links moved to loopback (and a test key)."""
+    """The shipped field config, with only its links moved to loopback (and keys of its own)."""
     data = tomllib.loads((ROOT / "companion/examples/companion-px4-serial.toml").read_text())
-    key = tmp_path / "link.key"
-    key.write_text(KEY)
-    key.chmod(0o600)
+    keys = tmp_path / "keys"
+    if not keys.exists():
+        generate(keys, rover=True, uav_ids=[1])  # what rover-link keygen makes
     data["vehicle"]["connection_url"] = f"udpin://127.0.0.1:{port}"
-    data["rover_link"].update(bind="127.0.0.1:0", peers=["127.0.0.1:9"], key_file=str(key))
+    data["rover_link"].update(
+        bind="127.0.0.1:0",
+        peers=["127.0.0.1:9"],
+        key_file=str(keys / "uav-1.key"),
+        rover_public_key_files=[str(keys / "rover.pub")],
+    )
     data["rover_link"].pop("counter_file", None)
     data.pop("log", None)  # the field log goes to /var/lib: not in a test
     return data
