@@ -114,7 +114,7 @@ class Picamera2Capture(CameraSource):
         period_us = round(1e6 / (cfg.rate_hz or DEFAULT_RATE_HZ))
         try:
             camera = module.Picamera2(cfg.camera_index)
-        except (IndexError, RuntimeError) as exc:  # no such camera / libcamera refused it
+        except Exception as exc:  # IndexError: no such camera; RuntimeError: libcamera refused
             raise CameraOpenError(self.name, f"libcamera could not open it: {exc}") from None
         self._camera = camera
         try:
