@@ -25,6 +25,7 @@ from companion.estimation.truth import relative_estimate
 from companion.messages import FlightMode, LandingFlag, RoverState
 from emulator.fast_link import FastRoverLink
 from emulator.fast_uav import EmulatedUav, pipeline_config, start_state
+from emulator.link_attacks import LinkAttacker
 from emulator.pad_surface import pad_or_ground
 from emulator.px4.world import SurfaceSample
 from emulator.referee import CompanionEnd, Referee
@@ -142,6 +143,11 @@ class FastRun:
         self.referee = Referee([u.spec.id for u in self.uavs], scenario.rover.body_size_m)
         self.trace = RunTrace(uavs={u.spec.id: u.trace_of for u in self.uavs})
         self._flag: LandingFlag | None = None
+        faults = scenario.faults
+        self.attacker: LinkAttacker | None = None
+        if faults.replay_attack_at_s is not None or faults.forge_as_rover_at_s is not None:
+            self.attacker = LinkAttacker(self.link)
+        self._attacks_done: set[str] = set()
 
     # ---------------------------------------------------------------- the world
 
@@ -151,7 +157,28 @@ class FastRun:
 
     def _landing_flag(self, rover: RoverState) -> LandingFlag:
         """The rover's cycle: its coordinator decides, the flag goes out on the bus."""
-        return self.link.broadcast(rover)
+        flag = self.link.broadcast(rover)
+        if self.attacker is not None:
+            self._attack(rover.t_s, flag)
+        return flag
+
+    def _attack(self, t_s: float, flag: LandingFlag) -> None:
+        """SPEC §5.5's attacks, on the bus right after the rover's cycle (``link_attacks``)."""
+        attacker, faults = self.attacker, self.scenario.faults
+        assert attacker is not None
+        attacker.overhear()
+        replay_at, forge_at = faults.replay_attack_at_s, faults.forge_as_rover_at_s
+        if replay_at is not None and t_s >= replay_at and "replay" not in self._attacks_done:
+            self._attacks_done.add("replay")
+            attacker.replay_all()
+        if forge_at is not None and t_s >= forge_at and "forge" not in self._attacks_done:
+            self._attacks_done.add("forge")
+            attacker.forge_as_rover(self._forger(), t_s, flag.seq + 1)
+
+    def _forger(self) -> int:
+        """The UAV whose files were stolen: the faults' first ``uav``, else the last in line."""
+        uav = self.scenario.faults.uav
+        return uav[0] if uav else max(u.spec.id for u in self.uavs)
 
     def _control(self, uav: EmulatedUav, rover: RoverState, flag: LandingFlag) -> None:
         """One companion cycle on what this UAV heard (``flag`` is the rover's, for the trace)."""
@@ -254,6 +281,8 @@ class FastRun:
         try:
             return self._run()
         finally:
+            if self.attacker is not None:
+                self.attacker.close()
             self.link.close()
 
     def _run(self) -> tuple[RunResult, RunTrace]:
@@ -292,6 +321,13 @@ class FastRun:
             if (step % steps_per_control == 0) or step >= max_steps:
                 rover_next = rover_next_at()
         ends = {u.spec.id: companion_end(u) for u in self.uavs}
+        for uav in self.uavs:  # what each companion's receiver refused (SPEC §5.5)
+            refused = self.link.security_stats(uav.spec.id)
+            counts = self.referee.results[uav.spec.id]
+            counts.link_frames_forged, counts.link_frames_replayed = (
+                refused.forged,
+                refused.replayed,
+            )
         result = RunResult(
             scenario=self.scenario.name,
             mode="fast",

@@ -47,7 +47,7 @@ import numpy as np
 
 from companion.flight_log import FlightRecorder
 from companion.flight_log.live_view import LiveView
-from companion.messages import CameraFrame, RoverState, VehicleTelemetry
+from companion.messages import CameraFrame, LandingFlag, RoverState, VehicleTelemetry
 from companion.rover_client import RoverLinkState
 from emulator.camera_renderer import CameraRenderer
 from emulator.camera_stream import CameraStreamServer
@@ -109,6 +109,7 @@ SETTLE_S = 3.0
 GROUNDED_AFTER_S = 20.0
 """A vehicle the pilot could not engage within this long (real time) is grounded."""
 LEFT_PAD_M = 0.3
+FORGED_FLAGS = 10
 
 
 class HilError(RuntimeError):
@@ -175,6 +176,7 @@ class HilRun:
         self._background: set[asyncio.Task[None]] = set()
         self._done_faults: set[str] = set()
         self._relays: list[LinkRelay] = []
+        self._companion_radio_ports: list[int] = []
 
     # ---------------------------------------------------------------- the world
 
@@ -332,10 +334,57 @@ class HilRun:
                 self._spawn_later(self._restart_companion(uav))
         if self._due("rover_restart", f.rover_restart_at_s, t_s):
             self._spawn_later(self._restart_daemon())
+        if self._due("replay_attack", f.replay_attack_at_s, t_s):
+            for relay in self._relays:  # an attacker in range re-sends all it recorded
+                relay.replay_all()
+        if self._due("forge_as_rover", f.forge_as_rover_at_s, t_s):
+            self._spawn_later(self._forge_as_rover())
 
     def _link_faulty(self) -> bool:
+        """Link faults and the replay attack need the relay on the radio."""
         f = self.faults
-        return f.link_loss > 0.0 or f.link_latency_s > 0.0 or f.link_silent_at_s is not None
+        return (
+            f.link_loss > 0.0
+            or f.link_latency_s > 0.0
+            or f.link_silent_at_s is not None
+            or f.replay_attack_at_s is not None
+        )
+
+    async def _forge_as_rover(self) -> None:
+        """Flags clearing the stolen UAV, sealed with nothing but that UAV's own key files.
+
+        Signed as the rover with a signing key made from the UAV's secret, and
+        sealed as the UAV itself: both must be refused by every companion (the
+        rover's public key does not verify the first; the second is not the
+        rover's to send).
+        """
+        forger = self.faults.uav[0] if self.faults.uav else max(u.spec.id for u in self.uavs)
+        secret = bytes.fromhex(self.keys.uav_keys_hex[forger])
+        rover_public = signing_key(bytes.fromhex(self.keys.rover_seed_hex)).public_key()
+        peers = tuple((HOST, port) for port in self._companion_radio_ports)
+        as_rover = LinkKeys(ROVER_ID, signing_key=signing_key(secret), uav_keys={forger: (secret,)})
+        as_itself = LinkKeys(
+            forger, rover_public_keys=(rover_public,), uav_keys={forger: (secret,)}
+        )
+        flag = self._heard.flag(time.monotonic())
+        seq = 1 if flag is None else flag.seq + 1
+        for keys in (as_rover, as_itself):
+            link = await UdpRadioTransport.open(UdpSettings(bind=(HOST, 0), peers=peers, keys=keys))
+            try:
+                for k in range(FORGED_FLAGS):
+                    forged = LandingFlag(
+                        self.now_s(),
+                        True,
+                        forger,
+                        (forger,),
+                        seq=seq + k,
+                        engaged_uav_ids=(forger,),
+                    )
+                    await link.send_all(self.codec.encode_flag(forged))
+                    await asyncio.sleep(0.05)
+            finally:
+                await link.close()
+        log.info("forged %d flags clearing UAV %d with its own keys", 2 * FORGED_FLAGS, forger)
 
     def _faulted(self) -> list[HilUav]:
         return [u for u in self.uavs if self.faults.applies_to(u.spec.id)]
@@ -487,6 +536,7 @@ class HilRun:
         seeds = np.random.SeedSequence(scenario.seed).spawn(len(scenario.uavs))
         mav_ports = [free_udp_port() for _ in scenario.uavs]
         radio_ports = [free_udp_port() for _ in scenario.uavs]
+        self._companion_radio_ports = radio_ports
         daemon_port, state_port, ear_port = free_udp_port(), free_udp_port(), free_udp_port()
         # With link faults, each companion's radio goes through a relay that can fail.
         to_uav_ports, to_rover_ports = list(radio_ports), [daemon_port] * len(radio_ports)
@@ -666,6 +716,13 @@ class HilRun:
             row["setpoint_latency_p99_ms"] = stats.get("setpoint_latency_p99_ms")
             row["setpoints_received"] = uav.vehicle.stats.setpoints
             row["engagement"] = stats.get("engagement")
+            refused = stats.get("link_refused") or {}
+            row["link_frames_forged"] = sum(
+                int(refused.get(k, 0)) for k in ("forged", "role", "unknown_sender")
+            )
+            row["link_frames_replayed"] = int(refused.get("replayed", 0)) + int(
+                refused.get("stale", 0)
+            )
             if row["setpoint_latency_p50_ms"] is not None:
                 p50s.append(row["setpoint_latency_p50_ms"])
                 p99s.append(row["setpoint_latency_p99_ms"])

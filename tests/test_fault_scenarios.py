@@ -1,8 +1,9 @@
 """Every injected fault ends in its defined safe action, and a fault that clears still lands.
 
-Fast mode, each ``[faults]`` key of SPEC §5.5 (the attacks are in
-``test_link_attacks``, the companion restart is hil-only: ``test_hil_faults``).
-No run may end unsafe; the README's fault table quotes these runs.
+Fast mode, each ``[faults]`` key of SPEC §5.5 (the companion restart is
+hil-only: ``test_hil_faults``; the attacks' link-level checks are in
+``test_link_attacks``). No run may end unsafe; the README's fault table
+quotes these runs.
 """
 
 from __future__ import annotations
@@ -123,6 +124,16 @@ def test_refused_arming_keeps_the_uav_on_the_pad_and_nobody_lands_on_it():
     assert second.outcome in ("timeout", "aborted") and not second.landed
 
 
+def test_replayed_and_forged_rover_frames_are_refused_counted_and_everybody_lands():
+    faults = {"replay_attack_at_s": 20.0, "forge_as_rover_at_s": 5.0}
+    result, _ = flown(S9A, faults)
+    assert result.success and result.landing_order == [1, 2]
+    for uav in result.uavs:  # UAV 2's own files forged the flags: it refused them too
+        assert uav.link_frames_replayed > 100 and uav.link_frames_forged > 0, uav
+    rows = result.to_json()["uavs"]
+    assert all(row["link_frames_replayed"] > 100 for row in rows)
+
+
 def test_companion_restart_is_refused_in_fast_mode():
     with pytest.raises(EstimatorUnavailableError, match="hil only"):
         FastRun(scenario("paper-6b-straight-2mps", {"companion_restart_at_s": 5.0}))
@@ -146,6 +157,6 @@ def test_every_fault_key_is_flown_here_or_in_its_own_test():
         "telemetry_loss_at_s", "telemetry_loss_for_s", "pilot_takeover_at_s",
         "offboard_refused", "arming_refused", "uav", "companion_restart_at_s",
     }  # fmt: skip
-    elsewhere = {"replay_attack_at_s", "forge_as_rover_at_s"}  # test_link_attacks
+    flown_here |= {"replay_attack_at_s", "forge_as_rover_at_s"}  # the attacks test above
     keys = {f.name for f in dataclasses.fields(FaultSpec)}
-    assert keys == flown_here | elsewhere
+    assert keys == flown_here

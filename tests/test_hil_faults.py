@@ -78,13 +78,20 @@ async def test_hil_telemetry_blackout_hands_the_vehicle_to_px4_hold():
 
 @pytest.mark.asyncio
 @pytest.mark.timeout(150)
-async def test_hil_frozen_camera_is_no_fix_and_the_uav_lands_once_it_thaws():
-    faults = {"camera_freeze_at_s": 9.0, "camera_resume_at_s": 12.0}
+async def test_hil_frozen_camera_and_replayed_forged_radio_still_land():
+    # One vision run for the camera's and the attacker's faults: the camera re-delivers its
+    # last image for 3 s; flags clearing UAV 1 are forged with its own key files; later every
+    # datagram the radio carried so far is replayed.
+    faults = {"camera_freeze_at_s": 9.0, "camera_resume_at_s": 12.0,
+              "forge_as_rover_at_s": 8.0, "replay_attack_at_s": 14.0}  # fmt: skip
     run = HilRun(scenario("paper-6a-straight-1mps", faults, estimator="vision"))
     out = await fly(run)
     (uav,) = out["uavs"]
     assert out["unsafe"] == 0, uav
     assert uav["outcome"] == "landed", uav
+    assert uav["link_frames_forged"] > 0 and uav["link_frames_replayed"] > 0, uav
+    (relay,) = run._relays
+    assert relay.replayed > 100
 
 
 @pytest.mark.asyncio

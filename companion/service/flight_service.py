@@ -442,6 +442,17 @@ class FlightService:
             "reason": supervisor.reason.text,
             "abort_reason": "" if pipeline is None else pipeline.automaton.abort_reason,
             "events": list(supervisor.events),
+            "link_refused": self._link_refused(),
+        }
+
+    def _link_refused(self) -> dict[str, int]:
+        """What the rover-link receiver refused, by reason (SPEC §5.5's forged and replayed)."""
+        stats = getattr(getattr(self.rover, "transport", None), "stats", None)
+        if stats is None:
+            return {}
+        return {
+            name: int(getattr(stats, name))
+            for name in ("forged", "replayed", "stale", "role", "unknown_sender")
         }
 
 

@@ -4,7 +4,9 @@ hil injects link faults where they happen on a vehicle, on the air: the
 daemon sends to the relay instead of the companion, the companion to the
 relay instead of the daemon, and the relay forwards every datagram unchanged
 — sealed packets stay sealed — but loses it with ``link_loss``, delays it by
-``link_latency_s`` and drops everything while the link is silent. Only
+``link_latency_s`` and drops everything while the link is silent. It also
+records every datagram it forwarded, so an attacker in range can replay them
+(``replay_all``, SPEC §5.5's ``replay_attack_at_s``). Only
 loopback addresses, like every socket of hil. The loss draws from its own
 seeded stream, though a real-time run is not reproducible anyway.
 """
@@ -56,6 +58,8 @@ class LinkRelay:
         self.rng = np.random.default_rng(seed)
         self.forwarded = 0
         self.dropped = 0
+        self.replayed = 0
+        self._recorded: list[tuple[_Leg, bytes]] = []
         self._down: _Leg | None = None
         self._up: _Leg | None = None
         self._pending: list[asyncio.TimerHandle] = []
@@ -90,6 +94,16 @@ class LinkRelay:
         if leg.transport is not None and not leg.transport.is_closing():
             leg.transport.sendto(data, leg.target)
             self.forwarded += 1
+            self._recorded.append((leg, data))
+
+    def replay_all(self) -> int:
+        """Send every datagram forwarded so far again, in order, each to where it went."""
+        recorded, self._recorded = self._recorded, []
+        for leg, data in recorded:
+            if leg.transport is not None and not leg.transport.is_closing():
+                leg.transport.sendto(data, leg.target)
+                self.replayed += 1
+        return self.replayed
 
     async def close(self) -> None:
         for handle in self._pending:
