@@ -24,16 +24,18 @@ from companion.flight_log.ulog_protobuf import chars_to_text, is_padding
 from companion.flight_log.ulog_to_mcap import UlogConvertError, convert, topic_name
 from companion.messages import AutopilotTime
 
-# shared/ lies beside the repository (CI's fresh clone) or beside the folder of worktrees.
+# The workspace's shared/ (beside the repository or its worktrees) when it is there; else the
+# copy of the same logs this repository carries (tests/data/px4-ulog, pyulog's BSD-3 licence).
 DATA = next(
     (
         p / "shared/data/px4-ulog"
         for p in Path(__file__).resolve().parents[1].parents
         if (p / "shared/data/px4-ulog").is_dir()
     ),
-    Path("../shared/data/px4-ulog"),
+    Path(__file__).resolve().parent / "data/px4-ulog",
 )
 LOGS = sorted(DATA.glob("*.ulg"))
+assert len(LOGS) == 5, f"the five real PX4 logs, in {DATA}"
 _STEP = re.compile(r"([A-Za-z_0-9]+)(?:\[(\d+)\])?")
 
 

@@ -29,9 +29,14 @@ SAMPLE_LOG = "shared/data/px4-ulog/sample_px4_events.ulg"
 
 
 def default_log() -> Path:
-    """``../shared/…`` beside the checkout (a worktree one level deeper looks a level up)."""
+    """``../shared/…`` beside the checkout (a worktree one level deeper looks a level up),
+    else the copy the repository's tests carry (``tests/data/px4-ulog``)."""
     repo = Path(__file__).resolve().parents[2]
-    candidates = [repo.parent / SAMPLE_LOG, repo.parent.parent / SAMPLE_LOG]
+    candidates = [
+        repo.parent / SAMPLE_LOG,
+        repo.parent.parent / SAMPLE_LOG,
+        repo / "tests/data/px4-ulog" / Path(SAMPLE_LOG).name,
+    ]
     return next((c for c in candidates if c.exists()), candidates[0])
 
 
