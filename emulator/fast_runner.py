@@ -235,6 +235,11 @@ class FastRun:
         if uav.on_pad:
             if z > self._pad_top_m + LEFT_PAD_M:
                 uav.on_pad, uav.left_pad = False, True  # took off again for its goal
+            elif not self.referee.resting(
+                uav.spec.id, state.position_m, self._rover_at(), self.scenario.rover.pad_size_m
+            ):
+                uav.down = True
+                self.link.report(uav.spec.id, UavPhase.DONE, t_s)
             return
         if z > self._pad_top_m and z > 0.0:
             return  # nothing to touch: detect_contact's own first test, without the rover

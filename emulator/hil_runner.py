@@ -216,6 +216,10 @@ class HilRun:
         if uav.on_pad:
             if z > self._rover.position_m[2] + LEFT_PAD_M:
                 uav.on_pad, uav.left_pad = False, True  # took off again for its goal
+            else:
+                self.referee.resting(
+                    uav.spec.id, state.position_m, self._rover, self.scenario.rover.pad_size_m
+                )
             return
         if z > self._rover.position_m[2] and z > 0.0:
             return

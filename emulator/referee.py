@@ -21,7 +21,9 @@ Rules, each for a reason:
   the defined end of an abort or a hand-over, and the companion's end says
   which;
 * any contact after the UAV has left the pad again, and two UAVs' centres
-  closer than ``COLLISION_DISTANCE_M``, are ``collision``.
+  closer than ``COLLISION_DISTANCE_M``, are ``collision``;
+* a UAV that touched down and then slides over the pad's edge (it was never
+  stuck to the pad: the companion or PX4 kept flying it) is ``off_pad``.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ import numpy as np
 
 from companion.messages import RoverState
 from emulator.result import UavResult
-from emulator.touchdown import Contact, ContactKind
+from emulator.touchdown import Contact, ContactKind, pad_frame_offset
 
 COLLISION_DISTANCE_M = 1.0
 GROUND_CLEARANCE_M = 2.0
@@ -139,6 +141,21 @@ class Referee:
         result = self.results[uav_id]
         result.outcome, result.landed, result.reason = outcome, False, reason
         self._scored_final.add(uav_id)
+
+    def resting(
+        self, uav_id: int, position_m: np.ndarray, rover: RoverState, pad_size_m: float
+    ) -> bool:
+        """A UAV that touched down is still on the pad; off its edge, it slid off: unsafe."""
+        fwd, left = pad_frame_offset(position_m, rover)
+        half = pad_size_m / 2.0
+        if abs(fwd) <= half and abs(left) <= half:
+            return True
+        result = self.results[uav_id]
+        result.outcome, result.landed = "off_pad", False
+        result.reason = "slid off the pad after touching down"
+        self._scored_final.add(uav_id)
+        self.down.add(uav_id)
+        return False
 
     # ---------------------------------------------------------------- separation
 

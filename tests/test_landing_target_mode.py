@@ -21,7 +21,7 @@ import mavsdk
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
-from test_companion_service import KEY, free_port
+from test_companion_service import KEY, ROVER_PUB, free_port
 
 from companion.offboard.mavsdk_link import MavsdkVehicleLink
 from companion.sensing.camera_source import open_camera
@@ -69,6 +69,7 @@ def config_data(port: int, camera_port: int) -> dict:
             "bind": "127.0.0.1:0",
             "peers": ["127.0.0.1:9"],
             "key_hex": KEY,
+            "rover_public_key_hex": ROVER_PUB,
         },
     }
 

@@ -123,3 +123,13 @@ def test_time_from_the_rovers_clearance_to_touchdown_is_kept_per_uav():
     first, second = ref.finish({}, 60.0)
     assert first.cleared_to_touchdown_s == 10.0  # touch() lands at t = 10
     assert second.cleared_to_touchdown_s == 8.0
+
+
+def test_a_uav_that_slides_over_the_pads_edge_after_touching_down_is_off_pad():
+    ref = referee()
+    ref.contact(1, touch(0.3, 0.0), ROVER, **CLEARED_1)
+    assert ref.resting(1, np.array([0.45, 0.1, 0.4]), ROVER, 1.0)  # still on it
+    assert not ref.resting(1, np.array([-0.55, 0.0, 0.4]), ROVER, 1.0)  # over the back edge
+    (first, _) = ref.finish({2: CompanionEnd(False, "idle")}, 60.0)
+    assert first.outcome == "off_pad" and first.unsafe and "slid off" in first.reason
+    assert 1 in ref.down

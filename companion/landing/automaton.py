@@ -49,6 +49,10 @@ class AutomatonConfig:
     rover_silent_abort_s: float = 15.0
     rover_unsafe_abort_s: float = 120.0
     max_wait_s: float = 600.0
+    touch_height_m: float = 0.3
+    """Below this estimated height, a descent that has stopped is resting on the pad."""
+    touch_rest_mps: float = 0.1
+    touch_rest_s: float = 0.2
 
 
 def _since(started_s: float | None, active: bool, t_s: float) -> float | None:
@@ -69,6 +73,7 @@ class LandingAutomaton:
         self._silent_since_s: float | None = None
         self._unsafe_since_s: float | None = None
         self._started_s: float | None = None
+        self._rest_since_s: float | None = None
         self.abort_reason = ""
         self.abort_condition: Condition | None = None
 
@@ -102,10 +107,14 @@ class LandingAutomaton:
             if self.cleared_to_land(flag) and tracking and fresh:
                 return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
         elif mode is FlightMode.LAND:
-            if telemetry.landed:
-                self._landed_at_s = t_s
-                return self._switch(t_s, FlightMode.LANDED, "touchdown")
             height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
+            resting = self._resting(t_s, telemetry, height)
+            if telemetry.landed or resting:
+                self._landed_at_s = t_s
+                reason = (
+                    "touchdown" if telemetry.landed else "touchdown: the descent stopped on the pad"
+                )
+                return self._switch(t_s, FlightMode.LANDED, reason)
             stale = estimate is None or estimate.fix_age_s > cfg.lost_in_land_s
             if stale and height > cfg.final_height_m:
                 return self._switch(t_s, FlightMode.HOVER_TRACK, "abort: target lost")
@@ -117,6 +126,22 @@ class LandingAutomaton:
             if t_s - self._landed_at_s >= self.config.wait_after_landing_s:
                 return self._switch(t_s, FlightMode.TAKEOFF, "waited on the pad")
         return None
+
+    def _resting(self, t_s: float, telemetry: VehicleTelemetry, height_m: float) -> bool:
+        """The descent has stopped low over the pad: the UAV rests on it, spool down.
+
+        PX4's land detector takes about a second (LNDMC_TRIG_TIME) to say so; until
+        then a companion still flying its descent pushes against the pad, and a
+        thrust spike (a height estimate reading low, ground effect) lifts it off
+        the pad's friction — seen in the field profile: the pad drove away under
+        it. A descent commanded at the touchdown speed that has stopped (vertical
+        speed above ``-touch_rest_mps`` for ``touch_rest_s``) below
+        ``touch_height_m`` is the contact; the pipeline then idles the motors.
+        """
+        cfg = self.config
+        stopped = height_m < cfg.touch_height_m and telemetry.velocity_mps[2] > -cfg.touch_rest_mps
+        self._rest_since_s = _since(self._rest_since_s, stopped, t_s)
+        return self._rest_since_s is not None and t_s - self._rest_since_s >= cfg.touch_rest_s
 
     def _escalation(
         self, t_s: float, tracking: bool, flag: LandingFlag | None
