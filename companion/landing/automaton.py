@@ -110,7 +110,10 @@ class LandingAutomaton:
             height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
             resting = self._resting(t_s, telemetry, height)
             if telemetry.landed or resting:
-                self._landed_at_s = t_s
+                # The wait on the pad counts from PX4's own land detector: until it
+                # speaks the vehicle is armed and flying as PX4 sees it (it disarms
+                # after its COM_DISARM_LAND), and a take-off then would skip the arming.
+                self._landed_at_s = t_s if telemetry.landed else None
                 reason = (
                     "touchdown" if telemetry.landed else "touchdown: the descent stopped on the pad"
                 )
@@ -122,8 +125,10 @@ class LandingAutomaton:
                 reason = "rover: unsafe" if flag is not None and not flag.safe else "not cleared"
                 return self._switch(t_s, FlightMode.HOVER_TRACK, f"abort: {reason}")
         elif mode is FlightMode.LANDED and self.config.has_goal:
-            assert self._landed_at_s is not None
-            if t_s - self._landed_at_s >= self.config.wait_after_landing_s:
+            if self._landed_at_s is None and telemetry.landed:
+                self._landed_at_s = t_s
+            landed_at = self._landed_at_s
+            if landed_at is not None and t_s - landed_at >= self.config.wait_after_landing_s:
                 return self._switch(t_s, FlightMode.TAKEOFF, "waited on the pad")
         return None
 
