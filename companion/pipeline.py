@@ -63,6 +63,12 @@ class PipelineConfig:
     # rally_side_m beside the rover's track, on this UAV's side of it.
     rally_m: Vec3 | None = None
     rally_side_m: float = 15.0
+    # After a touchdown the companion sensed itself (PX4's land detector has not yet
+    # spoken), the thrust ramps from the last command to idle over this long, level:
+    # if the UAV was in fact floating a few centimetres above the pad in ground
+    # effect, it settles instead of dropping (6 cm of free fall is 1.1 m/s, a hard
+    # landing; measured on Fig. 9a in the field profile with an instant idle).
+    spool_down_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -109,6 +115,8 @@ class LandingPipeline:
         self.controller = SdreLandingController(config.controller, config.station)
         self._takeoff_from_m: np.ndarray | None = None
         self._abort_hold_m: np.ndarray | None = None
+        self._last_thrust: float | None = None
+        self._spool_from: tuple[float, float] | None = None
 
     @property
     def takeoff_climb_m(self) -> float:
@@ -226,4 +234,19 @@ class LandingPipeline:
                     and estimate.valid
                 )
                 command, setpoint = self.controller.step(mode, telemetry, estimate, cleared)
+        elif mode is FlightMode.LANDED:
+            setpoint = self._spool_down(telemetry)
+        if mode is not FlightMode.LANDED:
+            self._spool_from = None
+            self._last_thrust = None if setpoint is None else setpoint.thrust
         return CycleOutputs(mode, estimate, detection, tuple(transitions), command, setpoint)
+
+    def _spool_down(self, telemetry: VehicleTelemetry) -> AttitudeSetpoint | None:
+        """Level, thrust ramping to idle until PX4 reports the touchdown; None (idle) after."""
+        if telemetry.landed or self._last_thrust is None:
+            return None
+        if self._spool_from is None:
+            self._spool_from = (telemetry.t_s, self._last_thrust)
+        since, thrust = self._spool_from
+        left = max(0.0, 1.0 - (telemetry.t_s - since) / self.config.spool_down_s)
+        return AttitudeSetpoint(telemetry.t_s, 0.0, 0.0, telemetry.yaw_rad, 0.0, thrust * left)
