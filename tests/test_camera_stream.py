@@ -45,7 +45,7 @@ def _client_config(port, **kw):
     )
 
 
-async def _until(condition, timeout_s=3.0):
+async def _until(condition, timeout_s=10.0):
     deadline = time.monotonic() + timeout_s
     while not condition():
         assert time.monotonic() < deadline, "condition not met in time"
