@@ -503,6 +503,32 @@ class HilRun:
         self._processes.append(process)
         return process
 
+    async def _companions_connected(self) -> None:
+        """Wait until every companion's MAVSDK has sent its PX4 a heartbeat.
+
+        A scenario's times (a pilot who takes over at 9 s, a camera that freezes at
+        5 s) mean "into the flight"; a loaded machine takes seconds to start a Python
+        process with OpenCV and MAVSDK, and a world clock started at the launch spent
+        them: the pilot then took over a vehicle that was never engaged. Meanwhile the
+        emulated PX4s run (they hold where they start and stream, as PX4 does before
+        anyone connects); the rover and the scenario's clock wait.
+        """
+        deadline = time.monotonic() + START_GRACE_S
+        while not all(u.vehicle.stats.peer_heartbeats > 0 for u in self.uavs):
+            for u in self.uavs:
+                u.vehicle.advance_to(time.monotonic())
+            for u in self.uavs:
+                if u.process is not None and u.process.returncode is not None:
+                    log = self.workdir / f"companion-{u.spec.id}.log"
+                    tail = log.read_text(errors="replace").strip().splitlines()[-3:]
+                    raise HilError(
+                        f"companion {u.spec.id} exited ({u.process.returncode}) before it "
+                        f"connected: {' | '.join(tail) or 'no output'}"
+                    )
+            if time.monotonic() > deadline:
+                raise HilError(f"the companions did not connect within {START_GRACE_S:.0f} s")
+            await asyncio.sleep(1.0 / PHYSICS_RATE_HZ)
+
     async def _start_companion(self, uav: HilUav) -> asyncio.subprocess.Process:
         assert uav.config_path is not None and uav.stats_path is not None
         return await self._spawn(
@@ -639,7 +665,8 @@ class HilRun:
                     ),
                     frame_rate_hz=0,
                 )
-            self._t0 = time.monotonic()  # the rover starts once every process is launched
+            await self._companions_connected()
+            self._t0 = time.monotonic()  # the rover starts once every companion is connected
             world = asyncio.create_task(self._world_loop(stop), name="hil-world")
             loops = [
                 asyncio.create_task(self._camera_loop(u), name=f"hil-camera-{u.spec.id}")

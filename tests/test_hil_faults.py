@@ -98,7 +98,7 @@ async def test_hil_frozen_camera_and_replayed_forged_radio_still_land():
 @pytest.mark.timeout(150)
 async def test_hil_companion_restart_starts_idle_until_the_pilot_engages_again():
     run = HilRun(
-        scenario("paper-6b-straight-2mps", {"companion_restart_at_s": 9.0}, estimator="truth")
+        scenario("paper-6b-straight-2mps", {"companion_restart_at_s": 5.0}, estimator="truth")
     )
     modes: list[str] = []
 
