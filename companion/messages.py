@@ -98,6 +98,11 @@ class TargetEstimate:
     position_cov_m2: tuple[float, float, float] | None = None
     """The horizontal position's covariance (xx, xy, yy, m²) where the estimator has one
     (the Kalman filter's); None for an exact state (truth). Shown, never flown on."""
+    rover_held: bool = False
+    """Not ``valid`` (the camera lost the pad) but carried by the rover's own broadcast
+    tightly enough to find it again: the target is out of view, not lost (cooperative
+    estimator). The automaton's lost-target timer does not run; a descent still needs
+    a fresh camera fix."""
 
 
 class FlightMode(enum.Enum):

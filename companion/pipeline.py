@@ -15,6 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
+from companion.approach.intercept import Airframe, InterceptConfig, InterceptProfile
 from companion.control.error_state import Station
 from companion.control.landing_controller import ControllerConfig, SdreLandingController
 from companion.estimation.vision_estimator import VisionEstimatorConfig
@@ -69,6 +70,8 @@ class PipelineConfig:
     # effect, it settles instead of dropping (6 cm of free fall is 1.1 m/s, a hard
     # landing; measured on Fig. 9a in the field profile with an instant idle).
     spool_down_s: float = 1.0
+    # How a UAV far behind a fast rover gets to its station (companion.approach).
+    intercept: InterceptConfig = field(default_factory=InterceptConfig)
 
 
 @dataclass(frozen=True)
@@ -113,9 +116,15 @@ class LandingPipeline:
             automaton_config = replace(automaton_config, has_goal=config.goal_m is not None)
         self.automaton = LandingAutomaton(config.uav_id, automaton_config)
         self.controller = SdreLandingController(config.controller, config.station)
+        self.intercept = InterceptProfile(
+            config.intercept,
+            config.station,
+            Airframe(config.controller.limits.max_tilt_deg, config.intercept.drag_per_s),
+        )
         self._takeoff_from_m: np.ndarray | None = None
         self._abort_hold_m: np.ndarray | None = None
         self._last_thrust: float | None = None
+        self._last_tilt: tuple[float, float] = (0.0, 0.0)
         self._spool_from: tuple[float, float] | None = None
 
     @property
@@ -142,10 +151,14 @@ class LandingPipeline:
         return goal
 
     def _advance(
-        self, telemetry: VehicleTelemetry, flag: LandingFlag | None, estimate: TargetEstimate | None
+        self,
+        telemetry: VehicleTelemetry,
+        flag: LandingFlag | None,
+        estimate: TargetEstimate | None,
+        may_descend: bool = True,
     ) -> list[ModeTransition]:
         transitions = []
-        switched = self.automaton.update(telemetry, flag, estimate)
+        switched = self.automaton.update(telemetry, flag, estimate, may_descend)
         if switched is not None:
             transitions.append(switched)
             if switched.to_mode is FlightMode.TAKEOFF:
@@ -205,11 +218,24 @@ class LandingPipeline:
             abort_condition=automaton.abort_condition,
         )
 
+    def _close_tracking(self, flag: LandingFlag | None, estimate: TargetEstimate | None) -> bool:
+        """A cleared UAV waits close behind the pad — unless it has lost the pad: then it
+        climbs back to its station, where the camera sees widest."""
+        return (
+            flag is not None
+            and flag.cleared_uav_id == self.config.uav_id
+            and estimate is not None
+            and estimate.valid
+        )
+
     def step(self, inputs: CycleInputs) -> CycleOutputs:
         telemetry = inputs.telemetry
         estimate = self.estimator.update(telemetry, inputs.frame, inputs.rover)
         detection = getattr(self.estimator, "last_detection", None)
-        transitions = self._advance(telemetry, inputs.flag, estimate)
+        intercepting = self.intercept.update(
+            self.mode, telemetry, estimate, self._close_tracking(inputs.flag, estimate)
+        )
+        transitions = self._advance(telemetry, inputs.flag, estimate, not intercepting)
         mode = self.mode
         command: ControlCommand | None = None
         setpoint: AttitudeSetpoint | None = None
@@ -226,27 +252,34 @@ class LandingPipeline:
                 target = waypoint_estimate(telemetry, np.asarray(telemetry.position_m))
                 command, setpoint = self.controller.step(FlightMode.GOAL, telemetry, target)
             else:
-                # A cleared UAV waits close behind the pad — unless it has lost the pad:
-                # then it climbs back to its station, where the camera sees widest.
-                cleared = (
-                    inputs.flag is not None
-                    and inputs.flag.cleared_uav_id == self.config.uav_id
-                    and estimate.valid
-                )
-                command, setpoint = self.controller.step(mode, telemetry, estimate, cleared)
+                cleared = self._close_tracking(inputs.flag, estimate)
+                reference = estimate
+                if intercepting and mode is FlightMode.HOVER_TRACK:
+                    # Flying the intercept to the station: its reference, not the pad.
+                    reference, cleared = self.intercept.shaped(estimate), False
+                command, setpoint = self.controller.step(mode, telemetry, reference, cleared)
         elif mode is FlightMode.LANDED:
             setpoint = self._spool_down(telemetry)
         if mode is not FlightMode.LANDED:
             self._spool_from = None
             self._last_thrust = None if setpoint is None else setpoint.thrust
+            if setpoint is not None:
+                self._last_tilt = (setpoint.roll_rad, setpoint.pitch_rad)
         return CycleOutputs(mode, estimate, detection, tuple(transitions), command, setpoint)
 
     def _spool_down(self, telemetry: VehicleTelemetry) -> AttitudeSetpoint | None:
-        """Level, thrust ramping to idle until PX4 reports the touchdown; None (idle) after."""
+        """Thrust ramping to idle until PX4 reports the touchdown; None (idle) after.
+
+        The tilt is the last command's, not level: over a fast rover it is what keeps
+        pace against the drag (27° at 20 m/s), and a UAV still floating in ground effect
+        that levels decelerates at 5 m/s² and met the pad 1.7 m/s slower than it moved
+        (a hard landing, measured on the 20 m/s road in the field profile).
+        """
         if telemetry.landed or self._last_thrust is None:
             return None
         if self._spool_from is None:
             self._spool_from = (telemetry.t_s, self._last_thrust)
         since, thrust = self._spool_from
         left = max(0.0, 1.0 - (telemetry.t_s - since) / self.config.spool_down_s)
-        return AttitudeSetpoint(telemetry.t_s, 0.0, 0.0, telemetry.yaw_rad, 0.0, thrust * left)
+        roll, pitch = self._last_tilt
+        return AttitudeSetpoint(telemetry.t_s, roll, pitch, telemetry.yaw_rad, 0.0, thrust * left)

@@ -18,6 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from companion.approach.intercept import InterceptConfig
 from companion.control.attitude_mapping import AttitudeLimits
 from companion.control.error_state import Station
 from companion.control.landing_controller import ControllerConfig
@@ -73,6 +74,7 @@ def pipeline_config(spec: UavSpec, scenario: Scenario) -> PipelineConfig:
         uav_id=spec.id,
         station=station,
         controller=ControllerConfig(limits=limits),
+        intercept=InterceptConfig(drag_per_s=vehicle.drag_per_s),
         automaton=AutomatonConfig(has_goal=spec.goal_m is not None),
         goal_m=spec.goal_m,
         vision=vision_config(

@@ -121,6 +121,7 @@ def companion_tables(
             "ready_timeout_s": 20.0,
             "hover_thrust": limits.hover_thrust,
             "max_tilt_deg": limits.max_tilt_deg,
+            "drag_per_s": pc.intercept.drag_per_s,
         },
         "mission": mission,
         "vision": {

@@ -204,8 +204,9 @@ MAX_WAYPOINTS = 1000
 MAX_SPEED_KNOTS = 10_000
 MAX_UAVS = MAX_QUEUE_IDS
 """The rover's LandingQueue frame holds six ids."""
-MAX_ROVER_SPEED_MPS = 30.0
-"""Within the DBC's velocity signal (±65.5 m/s) with room for the path's turns."""
+MAX_ROVER_SPEED_MPS = 40.0
+"""Within the DBC's velocity signal (±65.5 m/s) with room for the path's turns; above the
+DART pickup's 110 km/h (30.6 m/s, issue 15.2)."""
 MAX_TRAVEL_M = 80_000.0
 """The DBC's position signal spans ±83.8 km: speed × max_time_s must stay inside it."""
 _WORLD = _Range(-MAX_TRAVEL_M / 2, MAX_TRAVEL_M / 2)

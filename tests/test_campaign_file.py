@@ -90,7 +90,7 @@ def test_run_id_names_the_scenario_not_its_position():
     [
         ("seeds = 0\n", "seeds", "an integer >= 1"),
         ("bogus = 1\n", "bogus", "one of the keys"),
-        ('[sweep]\n"rover.speed_mps" = [1.0, -2.0]\n', 'sweep."rover.speed_mps"[1]', "in [0, 30]"),
+        ('[sweep]\n"rover.speed_mps" = [1.0, -2.0]\n', 'sweep."rover.speed_mps"[1]', "in [0, 40]"),
         ('[sweep]\n"rover.sped_mps" = [1.0]\n', 'sweep."rover.sped_mps"[0]', "one of the keys"),
         ('[sweep]\n"rover.speed_mps" = []\n', 'sweep."rover.speed_mps"', "non-empty array"),
         ('[sweep]\n"seed" = [1, 2]\n', 'sweep."seed"', "other than seed"),

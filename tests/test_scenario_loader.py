@@ -156,7 +156,7 @@ def test_unknown_key_inside_rover_path_is_named_with_that_kinds_keys(tmp_path: P
 
 def test_wrong_type_is_refused(tmp_path: Path):
     error = refusal(tmp_path, MINIMAL.replace("[rover]", '[rover]\nspeed_mps = "fast"'))
-    assert_names(error, "rover.speed_mps", "a number in [0, 30]")
+    assert_names(error, "rover.speed_mps", "a number in [0, 40]")
     assert '"fast"' in str(error)
 
 
@@ -181,7 +181,7 @@ def test_negative_speed_message_reads_as_one_line(tmp_path: Path):
     path = write(tmp_path, MINIMAL.replace("[rover]", "[rover]\nspeed_mps = -1"))
     with pytest.raises(ScenarioError) as caught:
         load_scenario(path)
-    expected = "expected a number in [0, 30], got -1"
+    expected = "expected a number in [0, 40], got -1"
     assert str(caught.value) == f"{path}: key 'rover.speed_mps': {expected}"
 
 
@@ -260,7 +260,7 @@ def test_speed_profile_times_must_strictly_increase(tmp_path: Path):
 
 def test_speed_profile_speeds_must_not_be_negative(tmp_path: Path):
     text = MINIMAL.replace("[rover]", "[rover]\nspeed_profile = [[0, 1], [5, -2]]")
-    assert_names(refusal(tmp_path, text), "rover.speed_profile[1]", "v_mps in [0, 30]")
+    assert_names(refusal(tmp_path, text), "rover.speed_profile[1]", "v_mps in [0, 40]")
 
 
 def test_duplicate_uav_ids_are_refused(tmp_path: Path):

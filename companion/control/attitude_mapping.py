@@ -56,8 +56,14 @@ def attitude_from_input(
     a_rx, a_ry, a_rz = rover_accel_heading_frame
     accel_x = a_rx - u[0]
     accel_y = a_ry - u[1]
-    lift = max(0.2 * GRAVITY_MPS2, GRAVITY_MPS2 + a_rz - u[2])
     max_tilt = math.radians(limits.max_tilt_deg)
+    # What the feed-forward asks horizontally (the rover's acceleration and the drag of
+    # the UAV's own speed) is what keeping up takes: the lift it needs at the tilt limit
+    # comes before a descent's demand. At 20 m/s drag is 5 m/s², so a descent may take at
+    # most g − 5/tan 35° = 2.7 m/s² off the lift; asked for more, the tilt clamp cut the
+    # horizontal force instead and the UAV fell behind the pad while it sank.
+    keep_up = min(GRAVITY_MPS2, math.hypot(a_rx, a_ry) / math.tan(max_tilt))
+    lift = max(0.2 * GRAVITY_MPS2, keep_up, GRAVITY_MPS2 + a_rz - u[2])
     pitch = _clamp(math.atan2(accel_x, lift), max_tilt)
     roll = _clamp(math.atan2(-accel_y * math.cos(pitch), lift), max_tilt)
     thrust_ratio = lift / GRAVITY_MPS2 / (math.cos(roll) * math.cos(pitch))

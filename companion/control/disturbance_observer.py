@@ -29,7 +29,9 @@ def body_z_world(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarra
 class DisturbanceObserver:
     """First-order low-pass of (measured − modelled) acceleration, world frame."""
 
-    def __init__(self, time_constant_s: float = 1.0, max_mps2: float = 4.0) -> None:
+    DEFAULT_MAX_MPS2 = 4.0
+
+    def __init__(self, time_constant_s: float = 1.0, max_mps2: float = DEFAULT_MAX_MPS2) -> None:
         self.time_constant_s = time_constant_s
         self.max_mps2 = max_mps2
         self.estimate_mps2 = np.zeros(3)

@@ -8,11 +8,12 @@ U* = −R⁻¹BᵀP X to attitude and thrust (eq. 12–14).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.control.attitude_mapping import AttitudeLimits, attitude_from_input
+from companion.control.attitude_mapping import GRAVITY_MPS2, AttitudeLimits, attitude_from_input
 from companion.control.disturbance_observer import DisturbanceObserver
 from companion.control.error_state import (
     CloseTrack,
@@ -53,7 +54,12 @@ class SdreLandingController:
     def __init__(self, config: ControllerConfig, station: Station) -> None:
         self.config = config
         self.station = station
-        self.observer = DisturbanceObserver(config.disturbance_tau_s)
+        # The observer's bound: what the tilt can ever compensate, at least 4 m/s². Drag alone
+        # is 5 m/s² at 20 m/s on the default airframe (0.25/s), and a 4 m/s² bound left the
+        # missing 1 m/s² to a 2 m position error: the UAV paced behind the pad for ever.
+        tilt = math.radians(config.limits.max_tilt_deg)
+        bound = max(DisturbanceObserver.DEFAULT_MAX_MPS2, GRAVITY_MPS2 * math.tan(tilt))
+        self.observer = DisturbanceObserver(config.disturbance_tau_s, bound)
         self._last_thrust = config.limits.hover_thrust
         self.vertical = VerticalReference(config.descent)
         self._last_mode: tuple[FlightMode, bool] | None = None

@@ -8,9 +8,11 @@ figures, and is logged with it):
 - ``truth``: the rover state handed in is the ground truth (emulator only).
 - ``vision``: the camera alone (paper §V); the rover state is ignored.
 - ``cooperative``: vision plus the rover's own broadcast state (paper §VI):
-  its acceleration drives the filter, its heading and yaw rate feed the
-  controller. The caller hands in the state the rover link *heard*, or None
-  when the link is silent; the estimator then degrades to vision alone.
+  its velocity is fused, its acceleration drives the filter, its heading and
+  yaw rate feed the controller, all turned from the rover's frame into the
+  UAV's by an angle the filter learns (``cooperative_estimator``). The caller
+  hands in the state the rover link *heard*, or None when the link is silent;
+  the estimator then degrades to vision alone.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from companion.estimation.camera_geometry import CameraIntrinsics, MountedCamera
+from companion.estimation.cooperative_estimator import CooperativeEstimator
 from companion.estimation.truth import TruthEstimator
 from companion.estimation.vision_estimator import VisionEstimator, VisionEstimatorConfig
 from companion.pipeline import PipelineConfig, TargetEstimator
@@ -46,11 +49,7 @@ def build_estimator(name: str, config: PipelineConfig) -> TargetEstimator:
     if name == "vision":
         return VisionEstimator(replace(config.vision, use_rover_state=False), RedTargetDetector())
     if name == "cooperative":
-        estimator = VisionEstimator(
-            replace(config.vision, use_rover_state=True), RedTargetDetector()
-        )
-        estimator.source = "cooperative"
-        return estimator
+        return CooperativeEstimator(config.vision, RedTargetDetector())
     raise UnknownEstimatorError(
         f"unknown estimator {name!r} (expected one of: {', '.join(ESTIMATOR_NAMES)})"
     )

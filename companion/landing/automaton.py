@@ -90,13 +90,19 @@ class LandingAutomaton:
         telemetry: VehicleTelemetry,
         flag: LandingFlag | None,
         estimate: TargetEstimate | None,
+        may_descend: bool = True,
     ) -> ModeTransition | None:
-        """Advance on one control cycle's inputs; returns the switch if one happened."""
+        """Advance on one control cycle's inputs; returns the switch if one happened.
+
+        ``may_descend`` False holds a cleared UAV in HOVER_TRACK: it is still flying
+        an intercept to its station (``companion.approach``), and a descent started
+        there would be given up as soon as the pad left the camera's view.
+        """
         t_s, mode = telemetry.t_s, self.mode
         cfg = self.config
         if self._started_s is None:
             self._started_s = t_s
-        tracking = estimate is not None and estimate.valid
+        tracking = estimate is not None and (estimate.valid or estimate.rover_held)
         if mode in (FlightMode.HOVER_TRACK, FlightMode.LAND) and not telemetry.landed:
             escalation = self._escalation(t_s, tracking, flag)
             if escalation is not None:
@@ -104,7 +110,7 @@ class LandingAutomaton:
                 return self._switch(t_s, FlightMode.ABORTED, self.abort_reason)
         if mode is FlightMode.HOVER_TRACK:
             fresh = estimate is not None and estimate.fix_age_s <= cfg.resume_fix_age_s
-            if self.cleared_to_land(flag) and tracking and fresh:
+            if self.cleared_to_land(flag) and tracking and fresh and may_descend:
                 return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
         elif mode is FlightMode.LAND:
             height = -estimate.rel_position_m[2] if estimate is not None else float("inf")

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from companion.approach.intercept import InterceptConfig
 from companion.control.attitude_mapping import AttitudeLimits
 from companion.control.error_state import Station
 from companion.control.landing_controller import ControllerConfig
@@ -57,6 +58,9 @@ class VehicleSettings:
     ready_timeout_s: float = 30.0
     hover_thrust: float = 0.5
     max_tilt_deg: float = 35.0
+    drag_per_s: float = 0.25
+    """The airframe's linear drag (PX4's ``EKF2_MCOEF`` idea, per second): the intercept
+    to a fast rover plans its braking with it (``companion.approach``)."""
 
 
 @dataclass(frozen=True)
@@ -166,6 +170,7 @@ class ServiceConfig:
                 behind_m=m.station_behind_m, left_m=m.station_left_m, height_m=m.station_height_m
             ),
             controller=ControllerConfig(limits=limits),
+            intercept=InterceptConfig(drag_per_s=self.vehicle.drag_per_s),
             automaton=AutomatonConfig(
                 has_goal=m.goal_m is not None,
                 rover_silent_abort_s=self.safety.rover_silent_abort_s,
@@ -249,6 +254,7 @@ def _vehicle(t: ConfigTable) -> VehicleSettings:
         ready_timeout_s=t.number("ready_timeout_s", 30.0, 0.0, low_open=True, high=600.0),
         hover_thrust=t.number("hover_thrust", 0.5, 0.0, low_open=True, high=0.9),
         max_tilt_deg=t.number("max_tilt_deg", 35.0, 0.0, low_open=True, high=60.0),
+        drag_per_s=t.number("drag_per_s", 0.25, 0.0, high=10.0),
     )
     t.close(tuple(sorted(t.used)))
     return settings
