@@ -24,8 +24,9 @@ The reference depends on the mode:
     half a metre, SPEC §5.6), and a reference that stops at an estimated
     surface leaves the UAV hovering a hand's width above the real one while
     the rover drives away — seen in the field profile before this. A UAV
-    that finds itself ``miss_depth_m`` below the pad's top without a
-    touchdown has missed the pad, and climbs back to ``final_height_m``. The
+    that finds itself ``miss_depth_m`` below the pad's top, still sinking
+    faster than ``miss_sink_mps``, without a touchdown has missed the pad,
+    and climbs back to ``final_height_m``. The
     descent speed itself is bounded by ``vertical_reference``.
 """
 
@@ -48,7 +49,8 @@ class GlideCone:
     closing_lookahead_s: float = 1.0
     final_height_m: float = 0.6
     bearing_blend_m: float = 0.5
-    miss_depth_m: float = 0.1
+    miss_depth_m: float = 0.25
+    miss_sink_mps: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -131,9 +133,11 @@ def reference_offset(
         closing = math.hypot(rel_v[0], rel_v[1]) * cone.closing_lookahead_s * fade
         gate = max(0.0, horizontal + closing - cone.capture_radius_m)
         target_height = cone.cone_slope * gate if gate > 0.0 else -cone.sink_m
-        if -rel_p[2] < -cone.miss_depth_m:
-            # Below the pad's top with no touchdown reported: the pad is not under us
-            # (a blind descent drifted off it). Climb back to where the camera sees it.
+        if -rel_p[2] < -cone.miss_depth_m and rel_v[2] > cone.miss_sink_mps:
+            # Well below the pad's top, still sinking, no touchdown reported: the pad is
+            # not under us (a blind descent drifted off it). Climb back to where the camera
+            # sees it. A UAV resting on the pad (the land detector takes a moment, and the
+            # height may read a little low) does not sink, so it stays.
             target_height = cone.final_height_m
         # The cone is followed both ways (a UAV that falls behind climbs back
         # up to it), but never above the height the descent started from.

@@ -11,6 +11,8 @@ part is the identity, and nothing is drawn.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import replace
 
 from companion.pipeline import PipelineConfig
@@ -40,10 +42,26 @@ class UavRealism:
                 spec, scenario.camera, motion, scenario.seed, index, scenario.max_time_s
             )
 
-    def airframe(self, state: QuadrotorState) -> PointMassQuadrotor:
-        """The emulated airframe, flying on the autopilot's belief of its attitude."""
+    def airframe(
+        self,
+        state: QuadrotorState,
+        surface_height: Callable[[float, float, float], float] | None = None,
+        surface_top_m: float = math.inf,
+    ) -> PointMassQuadrotor:
+        """The emulated airframe, flying on the autopilot's belief of its attitude.
+
+        ``surface_height(x, y, t)`` (the pad's or the ground's height) gives the
+        airframe its ground effect within four rotor radii of ``surface_top_m``.
+        """
         error = None if self.estimate.perfect else self.estimate.attitude_error_rad
-        return PointMassQuadrotor(self.scenario.vehicle, state, self.spec, attitude_error=error)
+        return PointMassQuadrotor(
+            self.scenario.vehicle,
+            state,
+            self.spec,
+            attitude_error=error,
+            surface_height=surface_height,
+            surface_top_m=surface_top_m,
+        )
 
     def estimate_fn(self) -> AutopilotEstimate | None:
         """What ``Px4Autopilot(estimate=...)`` takes: None when the estimate is the truth."""
