@@ -28,6 +28,9 @@ from emulator.fast_uav import EmulatedUav, pipeline_config, start_state
 from emulator.link_attacks import LinkAttacker
 from emulator.pad_surface import pad_or_ground
 from emulator.px4.world import SurfaceSample
+from emulator.realism.link import link_faults
+from emulator.realism.rover_broadcast import RoverBroadcast
+from emulator.realism.uav_realism import UavRealism
 from emulator.referee import CompanionEnd, Referee
 from emulator.result import RunResult
 from emulator.rover_motion import RoverMotion
@@ -131,13 +134,17 @@ class FastRun:
                 wind.step,
                 self._surface,
                 self._pad_top_m + 0.01,
+                UavRealism(scenario, index, self.rover_motion),
             )
-            for spec, seed, wind in zip(scenario.uavs, seeds, self.winds, strict=True)
+            for index, (spec, seed, wind) in enumerate(
+                zip(scenario.uavs, seeds, self.winds, strict=True)
+            )
         ]
+        self.rover_broadcast = RoverBroadcast(scenario.realism, scenario.seed)
         self.link = FastRoverLink(
             safety_thresholds(scenario.landing),
             [u.spec.id for u in self.uavs],
-            faults=scenario.faults,
+            faults=link_faults(scenario.faults, scenario.realism),
             seed=scenario.seed,
         )
         self.referee = Referee([u.spec.id for u in self.uavs], scenario.rover.body_size_m)
@@ -156,8 +163,12 @@ class FastRun:
         return pad_or_ground(self._rover_at(), self.scenario.rover.pad_size_m, x_m, y_m)
 
     def _landing_flag(self, rover: RoverState) -> LandingFlag:
-        """The rover's cycle: its coordinator decides, the flag goes out on the bus."""
-        flag = self.link.broadcast(rover)
+        """The rover's cycle: its coordinator decides, the flag goes out on the bus.
+
+        What the rover knows of itself, and broadcasts, is its own navigation
+        estimate in its own frame (``realism.rover_broadcast``; the truth when ideal).
+        """
+        flag = self.link.broadcast(self.rover_broadcast(rover))
         if self.attacker is not None:
             self._attack(rover.t_s, flag)
         return flag

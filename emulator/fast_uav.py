@@ -41,6 +41,7 @@ from emulator.px4 import modes
 from emulator.px4.autopilot import Px4Autopilot
 from emulator.px4.world import SurfaceSample
 from emulator.quadrotor import PointMassQuadrotor, QuadrotorState
+from emulator.realism.uav_realism import UavRealism
 from emulator.run_trace import UavTrace
 from emulator.scenario import Scenario, UavSpec
 
@@ -104,12 +105,19 @@ class EmulatedUav:
         wind: Callable[[float], np.ndarray],
         surface: Callable[[float, float, float], SurfaceSample],
         surface_top_m: float,
+        realism: UavRealism | None = None,
     ) -> None:
         self.spec = spec
         self.estimator = estimator
         faults = scenario.faults
         self.faults = faults if faults.applies_to(spec.id) else FaultSpec()
-        airframe = PointMassQuadrotor(scenario.vehicle, start_state(spec, rover0))
+        self.realism = realism
+        start = start_state(spec, rover0)
+        airframe = (
+            PointMassQuadrotor(scenario.vehicle, start)
+            if realism is None
+            else realism.airframe(start)
+        )
         self.autopilot = Px4Autopilot(
             spec.id,
             airframe,
@@ -118,10 +126,13 @@ class EmulatedUav:
             start_airborne=True,
             start_mode=modes.POSCTL,
             surface_top_m=surface_top_m,
+            estimate=None if realism is None else realism.estimate_fn(),
         )
         self.autopilot.refuse_arming = self.faults.arming_refused
         self.autopilot.refuse_offboard = self.faults.offboard_refused
         config = pipeline_config(spec, scenario)
+        if realism is not None:
+            config = realism.companion_config(config)
         self.cycle = FlightCycle(
             FlightSupervisor(supervisor_config(spec, scenario)),
             lambda: LandingPipeline(config, build_estimator(estimator, config)),
@@ -131,7 +142,11 @@ class EmulatedUav:
         self.renderer: CameraRenderer | None = None
         if estimator in ("vision", "cooperative"):
             self.renderer = CameraRenderer(
-                scenario.camera, scenario.disturbance, scenario.rover, camera_rng
+                scenario.camera,
+                scenario.disturbance,
+                scenario.rover,
+                camera_rng,
+                field=None if realism is None else realism.field_camera,
             )
         self.frame_period_s = 1.0 / scenario.camera.rate_hz
         self.next_frame_t_s = 0.0
@@ -171,9 +186,15 @@ class EmulatedUav:
         if frame is not None:
             self.pending_frame = self._last_frame = frame
 
-    def take_frame(self) -> CameraFrame | None:
+    def take_frame(self, t_s: float) -> CameraFrame | None:
+        """The frame the companion gets this cycle (after the camera's latency, if any)."""
         frame, self.pending_frame = self.pending_frame, None
-        return frame
+        delivery = None if self.realism is None else self.realism.delivery
+        if delivery is None or not delivery.active:
+            return frame
+        if frame is not None:
+            delivery.push(frame)
+        return delivery.take(t_s)
 
     # ---------------------------------------------------------------- one companion cycle
 
@@ -190,7 +211,7 @@ class EmulatedUav:
             self.telemetry = autopilot.telemetry(t_s)
         telemetry = self.telemetry
         ages = Ages(setpoint_s=0.0, telemetry_s=None if telemetry is None else t_s - telemetry.t_s)
-        decision = self.cycle.step(t_s, telemetry, ages, self.take_frame(), flag, rover)
+        decision = self.cycle.step(t_s, telemetry, ages, self.take_frame(t_s), flag, rover)
         self._apply(t_s, decision)
         if self.cycle.supervisor.engagement is Engagement.ENGAGED:
             self.engaged_ever = True
