@@ -35,3 +35,6 @@ def test_bench_json_has_the_spec_keys_and_consistent_ratios(tmp_path):
     assert figures["sdre_speedup"] == figures["sdre_care_us"] / figures["sdre_closed_form_us"]
     assert figures["detect_vs_aruco"] == figures["aruco_ms"] / figures["detect_ms"]
     assert "real-time factor" in done.stdout
+    field = figures["emulator_realtime_factor_field"]
+    assert figures["field_cost_ratio"] == figures["emulator_realtime_factor"] / field
+    assert "field profile" in done.stdout

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import statistics
 import time
+from dataclasses import replace
 
 from emulator.fast_runner import run_fast
+from emulator.realism import FIELD
 from emulator.scenario_loader import load_scenario, parse_scenario
 
 
@@ -15,7 +17,10 @@ def bench_emulator(scenario_path: str | None = None) -> dict[str, float | str]:
     ``emulator_realtime_factor`` is the scenario's own estimator — by default
     vision, so camera rendering and detection are in it (SPEC §6 asks ≥ 20×);
     ``emulator_realtime_factor_truth`` is the same landing without a camera,
-    for comparison. Each is the median of five runs after one warm-up.
+    for comparison; ``emulator_realtime_factor_field`` the same landing in the
+    field profile (SPEC §5.6), and ``field_cost_ratio`` the field's wall time
+    per simulated second over the ideal's (issue 14 asks ≤ 1.5). Each is the
+    median of five runs after one warm-up.
     """
     if scenario_path is not None:
         scenario = load_scenario(scenario_path)
@@ -30,18 +35,23 @@ def bench_emulator(scenario_path: str | None = None) -> dict[str, float | str]:
             },
             "<bench>",
         )
-    ratios: dict[str, list[float]] = {scenario.estimator: [], "truth": []}
-    for estimator in ratios:
+    field = replace(scenario, realism=FIELD)
+    runs = {"ideal": (scenario, None), "truth": (scenario, "truth"), "field": (field, None)}
+    ratios: dict[str, list[float]] = {name: [] for name in runs}
+    for run, estimator in runs.values():
         # Warm-up, not measured: the first run in a process also builds the scenery
-        # texture and the noise planes (once per process) and fills caches.
-        run_fast(scenario, estimator)
+        # textures and the noise planes (once per process) and fills caches.
+        run_fast(run, estimator)
     for _ in range(5):  # interleaved, as everywhere in the bench
-        for estimator, samples in ratios.items():
+        for name, (run, estimator) in runs.items():
             start = time.perf_counter()
-            result, _ = run_fast(scenario, estimator)
-            samples.append(result.sim_time_s / (time.perf_counter() - start))
+            result, _ = run_fast(run, estimator)
+            ratios[name].append(result.sim_time_s / (time.perf_counter() - start))
+    ideal, in_field = statistics.median(ratios["ideal"]), statistics.median(ratios["field"])
     return {
-        "emulator_realtime_factor": statistics.median(ratios[scenario.estimator]),
+        "emulator_realtime_factor": ideal,
         "emulator_realtime_factor_truth": statistics.median(ratios["truth"]),
+        "emulator_realtime_factor_field": in_field,
+        "field_cost_ratio": ideal / in_field,
         "emulator_estimator": scenario.estimator,
     }

@@ -39,5 +39,8 @@ def format_report(figures: dict[str, Any]) -> str:
             f"(estimator {figures['emulator_estimator']}, SPEC: ≥ 20 ×)",
             f"  real-time factor {figures['emulator_realtime_factor_truth']:8.1f} ×   "
             "(estimator truth)",
+            f"  real-time factor {figures['emulator_realtime_factor_field']:8.1f} ×   "
+            f"(field profile: {figures['field_cost_ratio']:.2f}× the ideal's cost, "
+            "issue 14: ≤ 1.5 ×)",
         ]
     )
