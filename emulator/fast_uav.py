@@ -116,7 +116,7 @@ class EmulatedUav:
         airframe = (
             PointMassQuadrotor(scenario.vehicle, start)
             if realism is None
-            else realism.airframe(start)
+            else realism.airframe(start, lambda x, y, t: surface(x, y, t).height_m, surface_top_m)
         )
         self.autopilot = Px4Autopilot(
             spec.id,
