@@ -73,6 +73,11 @@ class Detection:
     found: bool
     pixel_xy: tuple[float, float] | None = None
     area_px: float = 0.0
+    outline_px: tuple[tuple[float, float], ...] = ()
+    """The blob's boundary as a polygon (pixels). Under perspective the image centroid
+    is not the image of the disc's centre — the near half looks larger, which pulls
+    it toward the UAV, more the lower the UAV flies; mapped to the ground, the
+    outline's own centroid is the centre. Empty where a detector gives none."""
 
 
 @dataclass(frozen=True, slots=True)

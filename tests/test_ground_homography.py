@@ -25,6 +25,7 @@ from companion.estimation.ground_homography import (
     ground_homography,
     ground_jacobian,
     map_to_ground,
+    outline_centre_on_ground,
     pixel_to_ground,
 )
 from emulator.quadrotor import body_z_axis
@@ -190,3 +191,52 @@ def test_jacobian_is_the_derivative_of_the_ground_map():
             ]
         ) / (2 * step)
         np.testing.assert_allclose(ground_jacobian(g, u, v), numeric, rtol=1e-5, atol=1e-9)
+
+
+def _image_polygon_centroid(points: np.ndarray) -> tuple[float, float]:
+    x, y = points[:, 0], points[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    area = cross.sum() / 2.0
+    return (x + xn) @ cross / (6.0 * area), (y + yn) @ cross / (6.0 * area)
+
+
+def test_a_discs_outline_mapped_to_the_ground_finds_its_centre_where_its_image_centroid_does_not():
+    # The last metre of a descent: a 0.5 m disc 0.3-0.6 m ahead of a UAV 0.6-1.2 m up,
+    # seen by the 45° camera. The image centroid is pulled toward the UAV (the near
+    # half looks larger); the outline's centroid on the ground is the disc's centre.
+    camera = MountedCamera(CameraIntrinsics(640, 480, 90.0), 45.0)
+    rng = np.random.default_rng(3)
+    biases = []
+    for _ in range(50):
+        height = rng.uniform(0.6, 1.2)
+        attitude = Attitude(rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(-3, 3))
+        ahead = rng.uniform(0.3, 0.6)
+        yaw = attitude.yaw_rad
+        centre = np.array([ahead * math.cos(yaw), ahead * math.sin(yaw)])
+        angles = np.linspace(0.0, 2.0 * math.pi, 72, endpoint=False)
+        rim = centre + 0.25 * np.column_stack([np.cos(angles), np.sin(angles)])
+        pixels = np.array(
+            [world_offset_to_pixel(np.array([x, y, -height]), attitude, camera) for x, y in rim]
+        )
+        g = ground_homography(height, attitude, camera, _image_polygon_centroid(pixels))
+        assert g is not None
+        found = outline_centre_on_ground(g, pixels)
+        assert found is not None
+        assert math.dist(found, centre) < 0.002
+        naive = map_to_ground(g, *_image_polygon_centroid(pixels))
+        toward_uav = -float(np.dot(np.subtract(naive, centre), centre / ahead))
+        biases.append(toward_uav)
+    assert min(biases) > 0.0 and max(biases) > 0.03  # what the outline removes
+
+
+def test_an_outline_across_the_horizon_or_degenerate_gives_none():
+    camera = MountedCamera(CameraIntrinsics(640, 480, 90.0), 0.0)  # looking at the horizon
+    attitude = Attitude(0.0, 0.0, 0.0)
+    g = ground_homography(2.0, attitude, camera, (320.0, 400.0))
+    assert g is not None
+    across = np.array([[300.0, 100.0], [340.0, 100.0], [340.0, 400.0], [300.0, 400.0]])
+    assert outline_centre_on_ground(g, across) is None  # its top is above the horizon
+    assert outline_centre_on_ground(g, np.array([[320.0, 400.0], [330.0, 410.0]])) is None
+    line = np.array([[320.0, 400.0], [330.0, 410.0], [340.0, 420.0]])
+    assert outline_centre_on_ground(g, line) is None

@@ -88,6 +88,35 @@ def test_target_in_view_is_found_within_a_pixel_of_its_projected_centre():
     assert checked >= 25
 
 
+def test_the_outline_handed_over_is_the_projected_discs_own_within_a_pixel():
+    # Low and oblique, as in the last metres: the estimator maps this outline to the
+    # ground, where its centroid is the disc's centre (test_ground_homography).
+    rng = np.random.default_rng(11)
+    for i in range(10):
+        uav = np.array([0.0, 0.0, rng.uniform(1.2, 3.0)])
+        attitude = tuple(rng.uniform(-0.2, 0.2, 3))
+        rover = _rover_at_pixel(rng.uniform(150, 490), rng.uniform(150, 330), uav, attitude)
+        detection, verdict = _detect(rover, uav, attitude, seed=i)
+        assert verdict is Verdict.FOUND
+        outline = np.array(detection.outline_px, dtype=np.float32)
+        assert len(outline) >= 8
+        truth = _disc_outline(rover, uav, attitude).astype(np.float32)
+        # every vertex within a pixel and a half of the true rim (pixels and morphology),
+        # the areas alike (the mask takes in the rim's anti-aliased half pixel), and the
+        # centroids within a fifth of a pixel
+        for u, v in outline:
+            assert abs(cv2.pointPolygonTest(truth, (float(u), float(v)), True)) < 1.5
+        assert cv2.contourArea(outline) == pytest.approx(cv2.contourArea(truth), rel=0.06)
+        m, t = cv2.moments(outline), cv2.moments(truth)
+        assert (
+            math.dist(
+                (m["m10"] / m["m00"], m["m01"] / m["m00"]),
+                (t["m10"] / t["m00"], t["m01"] / t["m00"]),
+            )
+            < 0.2
+        )
+
+
 def test_centred_target_at_hover_height():
     rover = _rover_at_pixel(MODEL.cx_px, MODEL.cy_px)
     detection, verdict = _detect(rover)

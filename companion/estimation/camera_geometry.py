@@ -97,6 +97,15 @@ class CameraIntrinsics:
         out = cv2.undistortPoints(point, k, np.array([self.k1, self.k2, 0.0, 0.0]), None, None, k)
         return float(out[0, 0, 0]), float(out[0, 0, 1])
 
+    def undistort_points(self, points_px: np.ndarray) -> np.ndarray:
+        """``undistort`` of an N×2 array of lens pixels at once."""
+        if not self.distorted:
+            return points_px
+        k = self.matrix()
+        pts = np.ascontiguousarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
+        out = cv2.undistortPoints(pts, k, np.array([self.k1, self.k2, 0.0, 0.0]), None, None, k)
+        return out.reshape(-1, 2)
+
     @property
     def vfov_deg(self) -> float:
         return math.degrees(2.0 * math.atan(0.5 * self.height_px / self.fy_px))

@@ -212,6 +212,32 @@ def map_to_ground(g: np.ndarray, u_px: float, v_px: float) -> tuple[float, float
     return (g00 * u_px + g01 * v_px + g02) / w, (g10 * u_px + g11 * v_px + g12) / w
 
 
+def outline_centre_on_ground(g: np.ndarray, outline_px: np.ndarray) -> tuple[float, float] | None:
+    """The area centroid, on the ground, of an image polygon (N×2 pinhole pixels) under G.
+
+    A homography maps a flat disc's outline to the disc's outline, so this is the
+    disc's centre; the image centroid mapped through G is not (perspective makes
+    the near half look larger: a bias toward the UAV that grew to 0.15 m in the last
+    metre of a descent). None when the polygon is degenerate or crosses the horizon.
+    """
+    if len(outline_px) < 3:
+        return None
+    ones = np.ones((len(outline_px), 1))
+    mapped = np.hstack([outline_px, ones]) @ g.T
+    w = mapped[:, 2]
+    if np.any(w <= 0.0) if w[0] > 0.0 else np.any(w >= 0.0):
+        return None  # some vertex is at or beyond the horizon: no bounded polygon
+    x, y = mapped[:, 0] / w, mapped[:, 1] / w
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    area2 = float(cross.sum())
+    if abs(area2) < 1e-12:
+        return None
+    return float(((x + xn) * cross).sum() / (3.0 * area2)), float(
+        ((y + yn) * cross).sum() / (3.0 * area2)
+    )
+
+
 def ground_jacobian(g: np.ndarray, u_px: float, v_px: float) -> np.ndarray:
     """∂(e_x, e_y)/∂(u, v) of eq. 33 at (u, v): metres per pixel, 2×2.
 

@@ -44,7 +44,12 @@ from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 
 from companion.estimation.camera_geometry import Attitude, MountedCamera
-from companion.estimation.ground_homography import ground_homography, ground_jacobian, map_to_ground
+from companion.estimation.ground_homography import (
+    ground_homography,
+    ground_jacobian,
+    map_to_ground,
+    outline_centre_on_ground,
+)
 from companion.estimation.height_bias import HeightBiasFilter, HeightBiasTuning, SmoothedHeight
 from companion.estimation.target_kalman import (
     KalmanTuning,
@@ -379,7 +384,13 @@ class VisionEstimator:
             lens = undistortion_area_scale(intrinsics, *detection.pixel_xy)
             disc_px = gate.disc_area_px(detection.area_px)
             ratio = ground_area_m2(disc_px, jac, lens) / gate.pad_area_m2
-        return GroundFix(capture_t_s, map_to_ground(g, u, v), cov, pose, detection, ratio)
+        xy = None
+        if detection.outline_px:
+            outline = intrinsics.undistort_points(np.asarray(detection.outline_px))
+            xy = outline_centre_on_ground(g, outline)
+        if xy is None:
+            xy = map_to_ground(g, u, v)
+        return GroundFix(capture_t_s, xy, cov, pose, detection, ratio)
 
     def _timing_pixel_var(self, t_s: float) -> float:
         """Pixel variance from not knowing a frame's capture time better than the jitter."""

@@ -80,6 +80,18 @@ class _Blob:
     verdict: Verdict
     area_px: float = 0.0
     centroid_xy: tuple[float, float] = (0.0, 0.0)
+    outline_px: tuple[tuple[float, float], ...] = ()
+
+
+OUTLINE_TOLERANCE_PX = 0.5
+"""How far the polygon handed to the estimator may stray from the blob's pixel boundary:
+a disc of 40 px keeps about 20 vertices (Douglas–Peucker, ``cv2.approxPolyDP``)."""
+
+
+def outline(contour: np.ndarray) -> tuple[tuple[float, float], ...]:
+    """The contour as a short polygon through the boundary pixels (their centres)."""
+    poly = cv2.approxPolyDP(contour, OUTLINE_TOLERANCE_PX, True).reshape(-1, 2)
+    return tuple((float(x), float(y)) for x, y in poly)
 
 
 class RedTargetDetector:
@@ -138,7 +150,9 @@ class RedTargetDetector:
         for i in order[: self.config.max_candidates]:
             blob = self._judge(contours[i], (h, w))
             if blob.verdict is Verdict.FOUND:
-                found.append(Detection(frame.t_s, True, blob.centroid_xy, blob.area_px))
+                found.append(
+                    Detection(frame.t_s, True, blob.centroid_xy, blob.area_px, blob.outline_px)
+                )
         return found
 
     def detect_with_verdict(self, frame: CameraFrame) -> tuple[Detection, Verdict]:
@@ -159,7 +173,7 @@ class RedTargetDetector:
             if rival.verdict is Verdict.FOUND and rival.area_px >= ratio * best.area_px:
                 return Detection(frame.t_s, False), Verdict.AMBIGUOUS
         return (
-            Detection(frame.t_s, True, best.centroid_xy, best.area_px),
+            Detection(frame.t_s, True, best.centroid_xy, best.area_px, best.outline_px),
             Verdict.FOUND,
         )
 
@@ -242,4 +256,4 @@ class RedTargetDetector:
         if inter < c.min_ellipse_iou * union:
             return _Blob(Verdict.NOT_ELLIPTICAL, area)
         centroid = (moments["m10"] / area + rx0, moments["m01"] / area + ry0)
-        return _Blob(Verdict.FOUND, area, centroid)
+        return _Blob(Verdict.FOUND, area, centroid, outline(contour))
