@@ -14,6 +14,7 @@ wall clock, no threads, no global random state.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -225,11 +226,24 @@ class FastRun:
     ) -> RoverState | None:
         """What this UAV's estimator is given of the rover besides its camera.
 
-        truth: the ground truth (a debugging aid); cooperative: what the link
-        carried (DBC-quantised, None once stale); vision: nothing.
+        truth: the ground truth (a debugging aid), in the frame of the UAV's own
+        estimate, so that pad − telemetry is the true relative state even when the
+        telemetry is PX4's estimate (the field profile) — an oracle of the relative
+        state, not "a perfect rover and a GNSS-wrong UAV"; cooperative: what the
+        link carried (DBC-quantised, None once stale); vision: nothing.
         """
         if uav.estimator == "truth":
-            return truth
+            t_s = truth.t_s
+            seen, real = uav.autopilot.telemetry(t_s), uav.autopilot.airframe.telemetry(t_s)
+            if seen is real:
+                return truth
+            dp = [a - b for a, b in zip(seen.position_m, real.position_m, strict=True)]
+            dv = [a - b for a, b in zip(seen.velocity_mps, real.velocity_mps, strict=True)]
+            return dataclasses.replace(
+                truth,
+                position_m=tuple(p + d for p, d in zip(truth.position_m, dp, strict=True)),
+                velocity_mps=tuple(v + d for v, d in zip(truth.velocity_mps, dv, strict=True)),
+            )
         if uav.estimator == "cooperative":
             return heard
         return None
