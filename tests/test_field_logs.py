@@ -120,10 +120,11 @@ async def test_mavsdk_reads_the_emulated_px4s_system_time_into_clock_readings_fo
     each to the link as an AutopilotTime: PX4's boot time against the companion's clock."""
     port = free_udp_port()
     airframe = PointMassQuadrotor(VehicleSpec(), QuadrotorState(np.zeros(3), np.zeros(3)))
-    readings = []
+    readings, origins = [], []
     async with EmulatedPx4(1, port, airframe, stream_rates_hz={"SYSTEM_TIME": 10.0}):
         link = MavsdkVehicleLink(f"udpin://127.0.0.1:{port}", clock=time.monotonic)
         link.on_autopilot_time = readings.append
+        link.on_geodetic_origin = lambda *lla: origins.append(lla)
         try:
             await link.connect(10.0)
             await asyncio.sleep(1.0)
@@ -136,3 +137,8 @@ async def test_mavsdk_reads_the_emulated_px4s_system_time_into_clock_readings_fo
                for r in readings)  # fmt: skip
     boots = [r.boot_time_us for r in readings]
     assert boots == sorted(boots) and boots[-1] - boots[0] >= 0.5e6
+    # And where its local frame sits on the earth (GPS_GLOBAL_ORIGIN: PX4 SITL's home here),
+    # which puts the companion's log on the Map panel.
+    ((lat, lon, alt),) = origins
+    assert (lat, lon) == pytest.approx((47.397742, 8.545594), abs=1e-7)
+    assert alt == pytest.approx(488.0, abs=1e-3)  # MAVSDK hands it over as a float32

@@ -334,5 +334,8 @@ async def test_a_service_stopped_cleanly_finishes_its_log_which_replays_identica
     readings = [m.message for m in log.messages({"autopilot_time"})]
     assert readings and all(r.source == "SYSTEM_TIME" for r in readings)
     assert all(m.channel.topic == "/uav1/autopilot_time" for m in log.messages({"autopilot_time"}))
+    with open(log_path, "rb") as f:  # the map: GPS_GLOBAL_ORIGIN from the autopilot
+        fixes = [m for _, c, m in make_reader(f).iter_messages() if c.topic == "/uav1/location"]
+    assert fixes
     report = replay(log_path)
     assert report.identical and report.setpoints_compared >= 50

@@ -308,6 +308,11 @@ class FlightRecorder:
         self._write_foxglove(self._view.truth(t_ns, rover, unflown), t_ns, seq)
         self._boundary()
 
+    def set_geodetic_origin(self, origin: MapOrigin) -> None:
+        """The world frame's origin on the earth, once the autopilot says: map fixes from now."""
+        with self._lock:
+            self._view.geodetic_origin = origin
+
     @_never_raises
     def record_autopilot_time(self, uav_id: int, reading: AutopilotTime) -> None:
         """A reading of PX4's clocks (``/uavN/autopilot_time``): lines the log up with the .ulg."""

@@ -125,6 +125,21 @@ class MavsdkVehicleLink(VehicleLink):
             )
         for name, subscribe, handler in feeds:
             self._tasks.append(asyncio.create_task(self._pump(name, subscribe, handler)))
+        if self.on_geodetic_origin is not None:
+            self._tasks.append(asyncio.create_task(self._fetch_origin(telemetry)))
+
+    async def _fetch_origin(self, telemetry: Any) -> None:
+        """The local frame's geodetic origin (GPS_GLOBAL_ORIGIN), once: for the log's map."""
+        try:
+            origin = await asyncio.wait_for(telemetry.get_gps_global_origin(), COMMAND_TIMEOUT_S)
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # no GNSS origin yet, or an autopilot that does not say
+            log.info("autopilot gave no GPS global origin (%s): the log has no map fixes", exc)
+            return
+        values = (origin.latitude_deg, origin.longitude_deg, origin.altitude_m)
+        if self.on_geodetic_origin is not None and all(math.isfinite(v) for v in values):
+            self.on_geodetic_origin(*values)
 
     async def _pump(
         self, name: str, subscribe: Callable[[], AsyncIterator[Any]], handler: Callable[[Any], None]

@@ -23,6 +23,9 @@ class VehicleLink(ABC):
     on_autopilot_time: Callable[[AutopilotTime], None] | None = None
     """Called with each reading of the autopilot's clocks the link hears (the flight log
     records them, so it lines up with the autopilot's own log); None: not wanted."""
+    on_geodetic_origin: Callable[[float, float, float], None] | None = None
+    """Called once with (latitude_deg, longitude_deg, altitude_amsl_m) of the world frame's
+    origin (the autopilot's local origin) when the link learns it; None: not wanted."""
 
     @abstractmethod
     async def connect(self, timeout_s: float) -> None: ...

@@ -48,6 +48,7 @@ from pathlib import Path
 from companion.estimation.estimator_factory import build_estimator
 from companion.flight_cycle import Decision, FlightCycle
 from companion.flight_log import RecordingPipeline
+from companion.flight_log.foxglove_view import MapOrigin
 from companion.messages import CameraFrame, VehicleTelemetry
 from companion.offboard.landing_target import landing_target_fields
 from companion.offboard.vehicle_link import VehicleLink, VehicleLinkError
@@ -124,6 +125,7 @@ class FlightService:
             self.recorder.capture_log_lines(clock)  # and the service's log lines, on /log
             recorder, uav_id = self.recorder, config.mission.uav_id  # and PX4's clock readings,
             vehicle.on_autopilot_time = lambda r: recorder.record_autopilot_time(uav_id, r)  # .ulg
+            vehicle.on_geodetic_origin = lambda *lla: recorder.set_geodetic_origin(MapOrigin(*lla))
         self.cycle = FlightCycle(
             FlightSupervisor(config.supervisor_config()),
             self._new_pipeline,

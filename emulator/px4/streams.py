@@ -121,6 +121,7 @@ class TelemetryStreams:
             mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self.gps_raw,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
             mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
+            mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self.gps_global_origin,  # on request
         }
         rates = dict(DEFAULT_STREAM_RATES_HZ)
         rates.update(rates_hz or {})
@@ -165,6 +166,14 @@ class TelemetryStreams:
         """PX4's UTC (the wall clock here, as a GNSS-synced PX4's) and its time since boot:
         what a companion lines its log up with the ULog by (ULog stamps are boot time)."""
         self.encoder.system_time_send(round(time.time() * 1e6), self._time_boot_ms())
+        self._sent()
+
+    def gps_global_origin(self) -> None:
+        """Where the local frame's origin (EKF2's) is on the earth, as PX4 answers a request."""
+        lat, lon, alt = self.origin.geodetic_from_world(self.local_origin_m)
+        self.encoder.gps_global_origin_send(
+            round(lat * 1e7), round(lon * 1e7), round(alt * 1000.0), self._time_boot_ms() * 1000
+        )
         self._sent()
 
     def heartbeat(self) -> None:
