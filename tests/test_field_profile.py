@@ -56,9 +56,12 @@ def test_in_the_field_the_companion_sees_the_estimate_and_the_rover_its_own_fram
     assert run.link.faults.link_latency_s == pytest.approx(FIELD.link_latency_s)
 
 
-# Not yet every paper scenario: on Fig. 6b (seed 0) a UAV that touched down near the pad's
-# edge slides off it before PX4's land detector reports the touchdown (notes/realism.md).
-@pytest.mark.parametrize("name", ["paper-6e-staircase", "paper-8c-sine-5m"])
+# Three of the suite here (CI time: a field run costs seconds); scripts/results_table.py flies
+# every scenario in both profiles. Fig. 6b, seed 0 once slid off the pad's edge after touching
+# down, before PX4's land detector spoke: the companion now senses the touchdown itself.
+@pytest.mark.parametrize(
+    "name", ["paper-6b-straight-2mps", "paper-6e-staircase", "paper-8c-sine-5m"]
+)
 def test_paper_scenarios_land_in_the_field_with_nothing_unsafe(name):
     result, _ = run_fast(_field(name))
     assert result.unsafe == 0
