@@ -73,11 +73,13 @@ class Detection:
     found: bool
     pixel_xy: tuple[float, float] | None = None
     area_px: float = 0.0
-    outline_px: tuple[tuple[float, float], ...] = ()
-    """The blob's boundary as a polygon (pixels). Under perspective the image centroid
-    is not the image of the disc's centre — the near half looks larger, which pulls
-    it toward the UAV, more the lower the UAV flies; mapped to the ground, the
-    outline's own centroid is the centre. Empty where a detector gives none."""
+    outline_px: tuple[float, ...] = ()
+    """The blob's boundary as a polygon, its vertices flat (u0, v0, u1, v1, … in pixels:
+    a log's JSON schema, which Foxglove reads, has no arrays of arrays). Under
+    perspective the image centroid is not the image of the disc's centre — the near
+    half looks larger, which pulls it toward the UAV, more the lower the UAV flies;
+    mapped to the ground, the outline's own centroid is the centre. Empty where a
+    detector gives none."""
 
 
 @dataclass(frozen=True, slots=True)

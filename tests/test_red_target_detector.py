@@ -98,7 +98,7 @@ def test_the_outline_handed_over_is_the_projected_discs_own_within_a_pixel():
         rover = _rover_at_pixel(rng.uniform(150, 490), rng.uniform(150, 330), uav, attitude)
         detection, verdict = _detect(rover, uav, attitude, seed=i)
         assert verdict is Verdict.FOUND
-        outline = np.array(detection.outline_px, dtype=np.float32)
+        outline = np.array(detection.outline_px, dtype=np.float32).reshape(-1, 2)
         assert len(outline) >= 8
         truth = _disc_outline(rover, uav, attitude).astype(np.float32)
         # every vertex within a pixel and a half of the true rim (pixels and morphology),

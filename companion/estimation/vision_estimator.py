@@ -386,7 +386,8 @@ class VisionEstimator:
             ratio = ground_area_m2(disc_px, jac, lens) / gate.pad_area_m2
         xy = None
         if detection.outline_px:
-            outline = intrinsics.undistort_points(np.asarray(detection.outline_px))
+            vertices = np.asarray(detection.outline_px, dtype=float).reshape(-1, 2)
+            outline = intrinsics.undistort_points(vertices)
             xy = outline_centre_on_ground(g, outline)
         if xy is None:
             xy = map_to_ground(g, u, v)

@@ -80,7 +80,7 @@ class _Blob:
     verdict: Verdict
     area_px: float = 0.0
     centroid_xy: tuple[float, float] = (0.0, 0.0)
-    outline_px: tuple[tuple[float, float], ...] = ()
+    outline_px: tuple[float, ...] = ()
 
 
 OUTLINE_TOLERANCE_PX = 0.5
@@ -88,10 +88,10 @@ OUTLINE_TOLERANCE_PX = 0.5
 a disc of 40 px keeps about 20 vertices (Douglas–Peucker, ``cv2.approxPolyDP``)."""
 
 
-def outline(contour: np.ndarray) -> tuple[tuple[float, float], ...]:
-    """The contour as a short polygon through the boundary pixels (their centres)."""
-    poly = cv2.approxPolyDP(contour, OUTLINE_TOLERANCE_PX, True).reshape(-1, 2)
-    return tuple((float(x), float(y)) for x, y in poly)
+def outline(contour: np.ndarray) -> tuple[float, ...]:
+    """The contour as a short polygon through the boundary pixels (their centres), flat."""
+    poly = cv2.approxPolyDP(contour, OUTLINE_TOLERANCE_PX, True).reshape(-1)
+    return tuple(float(c) for c in poly)
 
 
 class RedTargetDetector:
