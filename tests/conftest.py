@@ -6,7 +6,8 @@ and exercises nothing that differs between Python versions beyond what the rest
 of the suite already runs on both (MAVSDK, the emulated PX4, hil, the rover link):
 they are the stock MAVSDK-Python examples (through mavsdk_server), the bench, the
 dask campaigns, the five real-time hil fault runs and the staged install. Run them
-anywhere with ``pytest -m slow``; ``pytest`` alone runs everything.
+anywhere with ``pytest -m slow``; ``pytest`` alone runs everything. A single test may
+carry ``@pytest.mark.slow`` itself (the 20 m/s hil landing).
 """
 
 from __future__ import annotations

@@ -75,6 +75,7 @@ def _lands_at_full_speed(scenario, path: Path, speed_mps: float, max_aborts: int
     assert uav.time_to_land_s - lands[0] < 15.0  # one descent (and a retry), no search
 
 
+@pytest.mark.slow  # real time, 40 s: CI runs it on one Python (tests/conftest.py)
 @pytest.mark.timeout(150)
 def test_hil_lands_at_20mps(tmp_path):
     """The same road through real processes: companion, rover daemon, MAVSDK, UDP radio."""
