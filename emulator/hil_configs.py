@@ -2,7 +2,11 @@
 
 Each companion and the rover daemon get a TOML file built from the scenario
 (``fast_uav.pipeline_config`` gives the station, limits and goal fast mode
-uses), checked by the services' own validators as they start.
+uses), checked by the services' own validators as they start. Under the
+field profile a companion is configured as fast mode configures it
+(``UavRealism.companion_config``): its camera's slightly wrong calibration,
+the camera's nominal latency, the rotor radius — what an integrator writes
+down for a vehicle, never the emulator's truth of one flight.
 """
 
 from __future__ import annotations
@@ -13,7 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from companion.pipeline import PipelineConfig
 from emulator.fast_uav import pipeline_config
+from emulator.realism.uav_realism import UavRealism
 from emulator.scenario import Scenario, UavSpec
 from rover_link.key_files import public_bytes, signing_key
 
@@ -98,9 +104,12 @@ def companion_tables(
     camera_port: int | None,
     log: HilLog | None = None,
     live: tuple[str, int] | None = None,
+    realism: UavRealism | None = None,
 ) -> dict[str, dict[str, Any]]:
     """The service config an integrator would write for this UAV (see companion/examples/)."""
     pc = pipeline_config(spec, scenario)
+    if realism is not None:
+        pc = realism.companion_config(pc)
     limits = pc.controller.limits
     mission: dict[str, Any] = {
         "uav_id": spec.id,
@@ -131,6 +140,7 @@ def companion_tables(
             "tilt_deg": cam.tilt_deg,
             "pad_height_m": scenario.rover.pad_height_m,
             "pixel_noise_px": scenario.disturbance.pixel_noise_px,
+            **_camera_calibration(pc),
         },
         "rover_link": {
             "transport": "udp",
@@ -141,6 +151,8 @@ def companion_tables(
             "max_age_s": 0.5,
         },
     }
+    if pc.controller.rotor_radius_m > 0.0:
+        tables["vehicle"]["rotor_radius_m"] = pc.controller.rotor_radius_m
     if camera_port is not None:
         tables["camera"] = {"kind": "emulator-stream", "host": HOST, "port": camera_port}
     if log is not None:
@@ -148,6 +160,23 @@ def companion_tables(
     if live is not None:  # each companion serves its own view, on the runner's port + its id
         tables["live"] = {"enabled": True, "host": live[0], "port": live[1] + spec.id}
     return tables
+
+
+def _camera_calibration(pc: PipelineConfig) -> dict[str, Any]:
+    """``[vision]``'s calibration and latency keys, where the companion holds any."""
+    intrinsics, vision = pc.vision.camera.intrinsics, pc.vision
+    keys: dict[str, Any] = {}
+    if intrinsics.focal_px is not None:
+        keys["focal_px"] = intrinsics.focal_px
+    if intrinsics.principal_px is not None:
+        keys["principal_px"] = list(intrinsics.principal_px)
+    if intrinsics.k1 or intrinsics.k2:
+        keys.update(k1=intrinsics.k1, k2=intrinsics.k2)
+    if vision.capture_latency_s > 0.0 or vision.capture_jitter_s > 0.0:
+        keys.update(
+            capture_latency_s=vision.capture_latency_s, capture_jitter_s=vision.capture_jitter_s
+        )
+    return keys
 
 
 def daemon_tables(

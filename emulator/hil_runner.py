@@ -20,7 +20,15 @@ its MAVLink socket (pilot takeover, refusals, telemetry blackout), the
 camera stream (freeze, stop), the radio (a relay that loses, delays or silences
 datagrams: ``faults.udp_relay``) and the processes (companion and rover
 daemon killed with SIGKILL and restarted); ``rover_unsafe`` stops the
-rover's state feed to the daemon, which then says "unsafe". Scoring is fast mode's
+rover's state feed to the daemon, which then says "unsafe". The field realism
+profile (``[realism]``, SPEC §5.6) acts at the same boundaries as in fast
+mode, from the same models (``UavRealism``): the emulated PX4 flies the
+field airframe and streams its EKF2-like estimate over MAVLink, the camera
+stream carries the field camera through its pipeline's latency
+(``hil_camera``), the rover's feed is its own noisy navigation in its own
+frame (``RoverBroadcast``), the radio relay adds the field's link loss and
+latency, and each companion's config holds what an integrator would write
+(its calibration, the camera's nominal latency, the rotor radius). Scoring is fast mode's
 (``emulator.referee``) on the true state at every physics step, and each
 companion's own account of how it ended (its ``--stats-json``). Every child
 is stopped with SIGTERM (then SIGKILL after a grace period) on success,
@@ -47,12 +55,12 @@ import numpy as np
 
 from companion.flight_log import FlightRecorder
 from companion.flight_log.live_view import LiveView
-from companion.messages import CameraFrame, LandingFlag, RoverState, VehicleTelemetry
+from companion.messages import LandingFlag, RoverState, VehicleTelemetry
 from companion.rover_client import RoverLinkState
 from emulator.camera_renderer import CameraRenderer
-from emulator.camera_stream import CameraStreamServer
 from emulator.fast_uav import start_state
 from emulator.faults.udp_relay import LinkRelay
+from emulator.hil_camera import HilCamera
 from emulator.hil_configs import (
     HOST,
     ROVER_STATE_RATE_HZ,
@@ -68,7 +76,9 @@ from emulator.pilot import Pilot
 from emulator.px4 import modes
 from emulator.px4.mavlink_link import EmulatedPx4
 from emulator.px4.world import SurfaceSample
-from emulator.quadrotor import PointMassQuadrotor
+from emulator.realism.link import link_faults
+from emulator.realism.rover_broadcast import RoverBroadcast
+from emulator.realism.uav_realism import UavRealism
 from emulator.recorded_run import EMULATOR_MAP_ORIGIN
 from emulator.referee import CompanionEnd, Referee
 from emulator.result import RunResult
@@ -127,9 +137,8 @@ class HilUav:
     previous_z_m: float = 0.0
     stats_path: Path | None = None
     contacts_seen: int = 0
-    renderer: CameraRenderer | None = None
-    camera: CameraStreamServer | None = None
-    last_frame: CameraFrame | None = None
+    camera: HilCamera | None = None
+    realism: UavRealism | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     pilot: Pilot | None = None
     out_of_offboard_since_s: float | None = None
@@ -150,6 +159,9 @@ class HilRun:
     ) -> None:
         self.scenario = scenario
         self.faults = scenario.faults
+        # The radio relay's faults: the scenario's and the field profile's link, as fast mode's.
+        self.link_faults = link_faults(scenario.faults, scenario.realism)
+        self.rover_broadcast = RoverBroadcast(scenario.realism, scenario.seed)
         self.log = log
         self.live = live  # (host, port): the truth here, companion i on port + i
         self._truth: FlightRecorder | None = None
@@ -188,8 +200,16 @@ class HilRun:
         """The pad (a square on the rover at pad height) or the ground around it."""
         return pad_or_ground(self._rover, self.scenario.rover.pad_size_m, x_m, y_m)
 
-    def _make_vehicle(self, spec: UavSpec, port: int, seed: np.random.SeedSequence) -> EmulatedPx4:
-        airframe = PointMassQuadrotor(self.scenario.vehicle, start_state(spec, self._rover))
+    def _make_vehicle(
+        self, spec: UavSpec, port: int, seed: np.random.SeedSequence, realism: UavRealism
+    ) -> EmulatedPx4:
+        """The emulated PX4: the (field) airframe, flying on and streaming its estimate."""
+        surface_top_m = self._rover.position_m[2] + 0.01
+        airframe = realism.airframe(
+            start_state(spec, self._rover),
+            lambda x, y, t: self._surface(x, y, t).height_m,
+            surface_top_m,
+        )
         wind = WindField(self.scenario.disturbance, np.random.default_rng(seed))
         faults = self.faults if self.faults.applies_to(spec.id) else None
         return EmulatedPx4(
@@ -204,7 +224,8 @@ class HilRun:
             start_mode=modes.POSCTL,  # the pilot flew it to its station
             refuse_arming=faults is not None and faults.arming_refused,
             refuse_offboard=faults is not None and faults.offboard_refused,
-            surface_top_m=self._rover.position_m[2] + 0.01,
+            surface_top_m=surface_top_m,
+            estimate=realism.estimate_fn(),
         )
 
     def _score(self, uav: HilUav, t_s: float) -> None:
@@ -295,7 +316,8 @@ class HilRun:
                 # rover_unsafe: the rover's own feed stops, and a daemon that cannot tell how
                 # its rover moves declares landing unsafe (its real unsafe path).
                 if not self.faults.rover_unsafe(t):
-                    frames = self.codec.encode_rover_state(self._rover, self.rover_seq.next())
+                    heard = self.rover_broadcast(self._rover)  # its own navigation and frame
+                    frames = self.codec.encode_rover_state(heard, self.rover_seq.next())
                     with contextlib.suppress(Exception):
                         await self._state_link.send_all(frames)
             tick += 1
@@ -346,7 +368,7 @@ class HilRun:
 
     def _link_faulty(self) -> bool:
         """Link faults and the replay attack need the relay on the radio."""
-        f = self.faults
+        f = self.link_faults
         return (
             f.link_loss > 0.0
             or f.link_latency_s > 0.0
@@ -423,38 +445,6 @@ class HilRun:
         self.daemon = await self._spawn(
             "rover-daemon", "-m", "rover_link", "daemon", "--config", str(self._daemon_config)
         )
-
-    async def _camera_loop(self, uav: HilUav) -> None:
-        """Render what the UAV's camera sees at its frame rate and serve it (vision in hil).
-
-        Frames are stamped with their capture time on CLOCK_MONOTONIC, the clock
-        every process on this machine shares; the companion converts to its own.
-        A frozen camera serves its last image again with a fresh stamp; a stopped
-        one serves nothing.
-        """
-        assert uav.renderer is not None and uav.camera is not None
-        loop = asyncio.get_running_loop()
-        period = 1.0 / self.scenario.camera.rate_hz
-        wake = loop.time()
-        while True:
-            condition = self.faults.camera(uav.spec.id, self.now_s())
-            now = time.monotonic()
-            if condition == "frozen" and uav.last_frame is not None:
-                last = uav.last_frame
-                uav.camera.publish(CameraFrame(now, last.image_bgr, last.seq))
-            elif condition == "ok":
-                s = uav.vehicle.state
-                frame = uav.renderer.render(
-                    now, s.position_m, s.roll_rad, s.pitch_rad, s.yaw_rad, self._rover
-                )
-                if frame is not None:
-                    uav.camera.publish(frame)
-                    uav.last_frame = frame
-            wake += period
-            delay = wake - loop.time()
-            if delay < -period:
-                wake = loop.time()
-            await asyncio.sleep(max(0.0, delay))
 
     async def _ear_loop(self) -> None:
         """The referee listens to the rover's broadcast like a UAV: whom it cleared, when."""
@@ -573,7 +563,7 @@ class HilRun:
         if self._link_faulty():
             for i, (spec, radio_port) in enumerate(zip(scenario.uavs, radio_ports, strict=True)):
                 relay = LinkRelay(
-                    self.faults, self.now_s, (HOST, radio_port), (HOST, daemon_port), spec.id
+                    self.link_faults, self.now_s, (HOST, radio_port), (HOST, daemon_port), spec.id
                 )
                 to_uav_ports[i], to_rover_ports[i] = free_udp_port(), free_udp_port()
                 await relay.start(to_uav_ports[i], to_rover_ports[i])
@@ -613,26 +603,33 @@ class HilRun:
             self.daemon = await self._spawn(
                 "rover-daemon", "-m", "rover_link", "daemon", "--config", str(self._daemon_config)
             )
-            for spec, mav_port, radio_port, rover_port, seed in zip(
-                scenario.uavs, mav_ports, radio_ports, to_rover_ports, seeds, strict=True
+            for index, (spec, mav_port, radio_port, rover_port, seed) in enumerate(
+                zip(scenario.uavs, mav_ports, radio_ports, to_rover_ports, seeds, strict=True)
             ):
-                vehicle = self._make_vehicle(spec, mav_port, seed)
+                realism = UavRealism(scenario, index, self.motion)
+                vehicle = self._make_vehicle(spec, mav_port, seed, realism)
                 takeover = (
                     self.faults.pilot_takeover_at_s if self.faults.applies_to(spec.id) else None
                 )
-                uav = HilUav(spec, vehicle, pilot=Pilot(takeover))
+                uav = HilUav(spec, vehicle, pilot=Pilot(takeover), realism=realism)
                 uav.previous_z_m = float(vehicle.state.position_m[2])
                 self.uavs.append(uav)
                 await vehicle.start()
                 camera_port = None
                 if self.estimator in CAMERA_ESTIMATORS:
-                    uav.renderer = CameraRenderer(
+                    renderer = CameraRenderer(
                         scenario.camera,
                         scenario.disturbance,
                         scenario.rover,
                         np.random.default_rng(seed.spawn(1)[0]),
+                        field=realism.field_camera,
                     )
-                    uav.camera = CameraStreamServer(HOST, 0)
+                    uav.camera = HilCamera(
+                        renderer,
+                        scenario.camera.rate_hz,
+                        lambda i=spec.id: self.faults.camera(i, self.now_s()),
+                        realism.delivery,
+                    )
                     await uav.camera.start()
                     camera_port = uav.camera.port
                 uav.config_path = self.workdir / f"companion-{spec.id}.toml"
@@ -647,6 +644,7 @@ class HilRun:
                     camera_port,
                     self.log,
                     self.live,
+                    realism,
                 )
                 uav.config_path.write_text(toml_text(tables))
                 uav.stats_path = self.workdir / f"companion-{spec.id}-stats.json"
@@ -669,7 +667,10 @@ class HilRun:
             self._t0 = time.monotonic()  # the rover starts once every companion is connected
             world = asyncio.create_task(self._world_loop(stop), name="hil-world")
             loops = [
-                asyncio.create_task(self._camera_loop(u), name=f"hil-camera-{u.spec.id}")
+                asyncio.create_task(
+                    u.camera.run(lambda v=u.vehicle: v.state, lambda: self._rover),
+                    name=f"hil-camera-{u.spec.id}",
+                )
                 for u in self.uavs
                 if u.camera is not None
             ]

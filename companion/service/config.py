@@ -22,7 +22,8 @@ from companion.approach.intercept import InterceptConfig
 from companion.control.attitude_mapping import AttitudeLimits
 from companion.control.error_state import Station
 from companion.control.landing_controller import ControllerConfig
-from companion.estimation.estimator_factory import ESTIMATOR_NAMES, vision_config
+from companion.estimation.camera_geometry import CameraIntrinsics
+from companion.estimation.estimator_factory import ESTIMATOR_NAMES, Calibration, vision_config
 from companion.landing.automaton import AutomatonConfig
 from companion.pipeline import PipelineConfig
 from companion.safety.geofence import GeofenceConfig
@@ -61,6 +62,9 @@ class VehicleSettings:
     drag_per_s: float = 0.25
     """The airframe's linear drag (PX4's ``EKF2_MCOEF`` idea, per second): the intercept
     to a fast rover plans its braking with it (``companion.approach``)."""
+    rotor_radius_m: float = 0.0
+    """The airframe's rotor radius: the controller allows for ground effect in the last
+    rotor diameters of LAND (0: no allowance)."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +95,28 @@ class VisionSettings:
     tilt_deg: float = 45.0
     pad_height_m: float = 0.4
     pixel_noise_px: float = 0.0
+    focal_px: float | None = None
+    """The calibration (OpenCV ``calibrateCamera``: fx = fy, cx, cy, k1, k2) where one was
+    made; without ``focal_px`` the pinhole of ``hfov_deg``. The estimator undistorts with it."""
+    principal_px: tuple[float, float] | None = None
+    k1: float = 0.0
+    k2: float = 0.0
+    capture_latency_s: float = 0.0
+    """The camera pipeline's nominal capture-to-delivery delay (frames are stamped on
+    arrival); ``capture_jitter_s`` its spread, counted as measurement noise."""
+    capture_jitter_s: float = 0.0
+
+    def calibration(self) -> Calibration | None:
+        """The measured camera model, or None when only the field of view is known."""
+        if self.focal_px is None and self.principal_px is None and not (self.k1 or self.k2):
+            return None
+        pinhole = CameraIntrinsics(self.width_px, self.height_px, self.hfov_deg)
+        return Calibration(
+            focal_px=pinhole.fx_px if self.focal_px is None else self.focal_px,
+            principal_px=self.principal_px or (pinhole.cx_px, pinhole.cy_px),
+            k1=self.k1,
+            k2=self.k2,
+        )
 
 
 @dataclass(frozen=True)
@@ -169,7 +195,7 @@ class ServiceConfig:
             station=Station(
                 behind_m=m.station_behind_m, left_m=m.station_left_m, height_m=m.station_height_m
             ),
-            controller=ControllerConfig(limits=limits),
+            controller=ControllerConfig(limits=limits, rotor_radius_m=self.vehicle.rotor_radius_m),
             intercept=InterceptConfig(drag_per_s=self.vehicle.drag_per_s),
             automaton=AutomatonConfig(
                 has_goal=m.goal_m is not None,
@@ -186,6 +212,9 @@ class ServiceConfig:
                 tilt_deg=v.tilt_deg,
                 pad_height_m=v.pad_height_m,
                 pixel_noise_px=v.pixel_noise_px,
+                calibration=v.calibration(),
+                capture_latency_s=v.capture_latency_s,
+                capture_jitter_s=v.capture_jitter_s,
             ),
         )
 
@@ -255,6 +284,7 @@ def _vehicle(t: ConfigTable) -> VehicleSettings:
         hover_thrust=t.number("hover_thrust", 0.5, 0.0, low_open=True, high=0.9),
         max_tilt_deg=t.number("max_tilt_deg", 35.0, 0.0, low_open=True, high=60.0),
         drag_per_s=t.number("drag_per_s", 0.25, 0.0, high=10.0),
+        rotor_radius_m=t.number("rotor_radius_m", 0.0, 0.0, high=2.0),
     )
     t.close(tuple(sorted(t.used)))
     return settings
@@ -290,9 +320,21 @@ def _vision(t: ConfigTable) -> VisionSettings:
         tilt_deg=t.number("tilt_deg", d.tilt_deg, 0.0, high=90.0),
         pad_height_m=t.number("pad_height_m", d.pad_height_m, 0.0, high=5.0),
         pixel_noise_px=t.number("pixel_noise_px", d.pixel_noise_px, 0.0, high=100.0),
+        focal_px=t.number("focal_px", None, 0.0, low_open=True, high=1e5)
+        if "focal_px" in t.data
+        else None,
+        principal_px=_pair(t.numbers("principal_px", 2)),
+        k1=t.number("k1", 0.0, -10.0, high=10.0),
+        k2=t.number("k2", 0.0, -10.0, high=10.0),
+        capture_latency_s=t.number("capture_latency_s", 0.0, 0.0, high=2.0),
+        capture_jitter_s=t.number("capture_jitter_s", 0.0, 0.0, high=1.0),
     )
     t.close(tuple(sorted(t.used)))
     return settings
+
+
+def _pair(values: tuple[float, ...] | None) -> tuple[float, float] | None:
+    return None if values is None else (values[0], values[1])
 
 
 def _watchdog(t: ConfigTable) -> WatchdogConfig:

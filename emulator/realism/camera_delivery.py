@@ -39,6 +39,11 @@ class FrameDelivery:
     def active(self) -> bool:
         return self.latency_s > 0.0 or self.jitter_s > 0.0
 
+    @property
+    def next_delivery_s(self) -> float | None:
+        """When the oldest frame in the pipeline arrives (None: empty); hil sleeps until then."""
+        return self._queue[0][0] if self._queue else None
+
     def push(self, frame: CameraFrame) -> None:
         """A frame just captured (``frame.t_s`` is its true capture time)."""
         delay = self.latency_s
