@@ -23,12 +23,12 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.service.config import parse_service_config
+from companion.service.config import ConfigError, parse_service_config
 from emulator.fast_uav import pipeline_config
 from emulator.hil_configs import HilKeys, companion_tables, toml_text
 from emulator.hil_runner import HilRun
 from emulator.loopback_ports import free_udp_port
-from emulator.mavlink_frames import world_from_ned
+from emulator.mavlink_frames import euler_world_from_ned, world_from_ned
 from emulator.px4.mavlink_link import EmulatedPx4
 from emulator.realism import FIELD
 from emulator.realism.uav_realism import UavRealism
@@ -72,6 +72,23 @@ def test_the_hil_companion_is_configured_as_fast_mode_configures_it(profile, tmp
         assert service.pipeline_config().vision.capture_latency_s == FIELD.camera_latency_s
 
 
+def test_the_calibration_keys_are_checked_like_every_other_key(tmp_path):
+    scenario = field_scenario("paper-6b-straight-2mps")
+    (spec,) = scenario.uavs
+    realism = UavRealism(scenario, 0, RoverMotion(scenario.rover))
+    ports = [free_udp_port() for _ in range(4)]
+    tables = companion_tables(spec, scenario, "cooperative", *ports[:3],
+                              HilKeys.generate([spec.id]), ports[3], realism=realism)  # fmt: skip
+    tables["vision"].update(focal_px=-1.0, principal_px=[320.0], capture_latency_s=5.0)
+    tables["vehicle"]["rotor_radius_m"] = -0.1
+    with pytest.raises(ConfigError) as refused:
+        parse_service_config(tomllib.loads(toml_text(tables)), "hil.toml", tmp_path)
+    named = " ".join(refused.value.errors)
+    for key in ("focal_px", "principal_px", "capture_latency_s", "rotor_radius_m"):
+        assert key in named
+    assert len(refused.value.errors) == 4
+
+
 class _Tap(asyncio.DatagramProtocol):
     """A ground station's ear on the emulated PX4: each LOCAL_POSITION_NED beside the truth."""
 
@@ -91,8 +108,8 @@ class _Tap(asyncio.DatagramProtocol):
                 wire_v = np.array(world_from_ned((msg.vx, msg.vy, msg.vz)))
                 self.position.append((wire_p - truth.position_m, wire_v - truth.velocity_mps))
             elif kind == "ATTITUDE":
-                yaw_enu = math.pi / 2 - msg.yaw
-                error = (yaw_enu - truth.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+                _, _, yaw = euler_world_from_ned(msg.roll, msg.pitch, msg.yaw)
+                error = (yaw - truth.yaw_rad + math.pi) % (2 * math.pi) - math.pi
                 self.heading_deg.append(math.degrees(error))
 
 
@@ -142,20 +159,22 @@ async def test_hil_field_px4_streams_its_estimate_and_the_uav_still_lands_safely
     assert len(tap.position) > 300
     position = np.array([p for p, _ in tap.position])
     velocity = np.array([v for _, v in tap.position])
-    white_p = _white(position)
-    assert white_p[:2] == pytest.approx([FIELD.position_white_m] * 2, rel=0.5)
-    assert white_p[2] == pytest.approx(FIELD.height_white_m, rel=0.5)
-    assert _white(velocity) == pytest.approx([FIELD.velocity_white_mps] * 3, rel=0.5)
+    white_p = _white(position)  # measured: 0.103, 0.100, 0.098 m; velocity 0.051, 0.048, 0.052
+    assert white_p[:2] == pytest.approx([FIELD.position_white_m] * 2, rel=0.3)
+    assert white_p[2] == pytest.approx(FIELD.height_white_m, rel=0.3)
+    assert _white(velocity) == pytest.approx([FIELD.velocity_white_mps] * 3, rel=0.3)
     bias = position.mean(axis=0)  # the Gauss–Markov bias and baro drift, over one short flight
     assert np.all(np.abs(bias[:2]) < 4 * FIELD.position_bias_m)
     assert abs(bias[2]) < 4 * FIELD.height_drift_m
-    heading = np.array(tap.heading_deg)
-    assert abs(heading.mean()) < 4 * FIELD.heading_error_deg and heading.std() < 1.0
+    heading = np.array(tap.heading_deg)  # a slow wander within its bound, no white part
+    assert abs(heading.mean()) < 4 * FIELD.heading_error_deg
+    assert _white(heading[:, None])[0] < 0.2
     # The field camera came through its pipeline's latency; the radio lost datagrams.
     camera = run.uavs[0].camera
     assert camera is not None and camera.delivery is not None and camera.published > 100
-    latencies = np.array(camera.delivery.latencies_s)
-    assert latencies.mean() == pytest.approx(FIELD.camera_latency_s, abs=0.01)
+    latencies = np.array(camera.delivery.latencies_s)  # measured: 59.2 ms ± 10.1 ms
+    assert latencies.mean() == pytest.approx(FIELD.camera_latency_s, abs=0.005)
+    assert latencies.std() == pytest.approx(FIELD.camera_latency_jitter_s, rel=0.3)
     (relay,) = run._relays
-    assert relay.dropped > 0 and relay.forwarded > 0
-    assert relay.dropped / (relay.dropped + relay.forwarded) < 3 * FIELD.link_loss
+    lost = relay.dropped / (relay.dropped + relay.forwarded)  # measured: 80 of 1600, 5.0 %
+    assert lost == pytest.approx(FIELD.link_loss, abs=0.025)
