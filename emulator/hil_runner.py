@@ -70,6 +70,7 @@ from emulator.hil_configs import (
     daemon_tables,
     toml_text,
 )
+from emulator.hil_rover_feed import RoverFeed
 from emulator.loopback_ports import free_udp_port
 from emulator.pad_surface import pad_or_ground
 from emulator.pilot import Pilot
@@ -169,6 +170,7 @@ class HilRun:
         self.estimator = estimator or scenario.estimator
         if self.estimator not in HIL_ESTIMATORS:
             raise HilError(f"estimator {self.estimator!r} is not available in hil mode")
+        self.rover_feed = RoverFeed(self.rover_broadcast, self.estimator, [])
         self.motion = RoverMotion(scenario.rover)
         self._own_workdir = workdir is None
         self.workdir = workdir or Path(tempfile.mkdtemp(prefix="coopland-hil-"))
@@ -316,7 +318,7 @@ class HilRun:
                 # rover_unsafe: the rover's own feed stops, and a daemon that cannot tell how
                 # its rover moves declares landing unsafe (its real unsafe path).
                 if not self.faults.rover_unsafe(t):
-                    heard = self.rover_broadcast(self._rover)  # its own navigation and frame
+                    heard = self.rover_feed(self._rover)  # its own navigation and frame
                     frames = self.codec.encode_rover_state(heard, self.rover_seq.next())
                     with contextlib.suppress(Exception):
                         await self._state_link.send_all(frames)
@@ -649,6 +651,9 @@ class HilRun:
                 uav.config_path.write_text(toml_text(tables))
                 uav.stats_path = self.workdir / f"companion-{spec.id}-stats.json"
                 uav.process = await self._start_companion(uav)
+            self.rover_feed = RoverFeed(
+                self.rover_broadcast, self.estimator, [u.vehicle.autopilot for u in self.uavs]
+            )
             if self.log is not None or self.live is not None:
                 stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
                 if self.log is not None:

@@ -24,13 +24,16 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.service.config import ConfigError, parse_service_config
-from emulator.fast_uav import pipeline_config
+from emulator.fast_uav import pipeline_config, start_state
 from emulator.hil_configs import HilKeys, companion_tables, toml_text
+from emulator.hil_rover_feed import RoverFeed
 from emulator.hil_runner import HilRun
 from emulator.loopback_ports import free_udp_port
 from emulator.mavlink_frames import euler_world_from_ned, world_from_ned
+from emulator.px4.autopilot import Px4Autopilot
 from emulator.px4.mavlink_link import EmulatedPx4
 from emulator.realism import FIELD
+from emulator.realism.rover_broadcast import RoverBroadcast
 from emulator.realism.uav_realism import UavRealism
 from emulator.rover_motion import RoverMotion
 from emulator.scenario_loader import parse_scenario
@@ -178,3 +181,38 @@ async def test_hil_field_px4_streams_its_estimate_and_the_uav_still_lands_safely
     (relay,) = run._relays
     lost = relay.dropped / (relay.dropped + relay.forwarded)  # measured: 80 of 1600, 5.0 %
     assert lost == pytest.approx(FIELD.link_loss, abs=0.025)
+
+
+def _autopilot(scenario, motion):
+    """A field PX4 holding its station, as hil's world steps it (200 Hz)."""
+    realism = UavRealism(scenario, 0, motion)
+    start = start_state(scenario.uavs[0], motion.state_at(0.0))
+    return Px4Autopilot(1, realism.airframe(start), estimate=realism.estimate_fn(),
+                        start_airborne=True)  # fmt: skip
+
+
+def test_the_truth_feed_is_an_oracle_of_the_relative_state_the_others_hear_the_rover():
+    scenario = field_scenario("paper-6a-straight-1mps")
+    motion = RoverMotion(scenario.rover)
+    autopilot = _autopilot(scenario, motion)
+    broadcast = RoverBroadcast(scenario.realism, scenario.seed)
+    oracle = RoverFeed(broadcast, "truth", [autopilot])
+    errors, shifts = [], []
+    for k in range(1, 1601):  # 8 s
+        t = k / 200.0
+        autopilot.step(t, 1 / 200.0)
+        if k % 4:
+            continue  # the feed runs at 50 Hz
+        rover = motion.state_at(t)
+        seen, real = autopilot.reported(), autopilot.airframe.telemetry(t)
+        errors.append(np.subtract(seen.position_m, real.position_m))
+        shifts.append(np.subtract(oracle(rover).position_m, rover.position_m))
+    slow = np.mean(errors[-100:], axis=0)  # the bias and drift over the last 2 s
+    assert np.linalg.norm(slow) > 0.1  # the field estimate is off, so the shift matters
+    assert np.abs(shifts[-1] - slow).max() < 0.1  # shifted by it (measured: 0.04 m off)
+    assert np.std(np.diff(shifts[-100:], axis=0), axis=0).max() < 0.01  # not by white noise
+    # Camera estimators hear the rover's own navigation; several UAVs: no single oracle.
+    rover = motion.state_at(8.0)
+    assert RoverFeed(broadcast, "cooperative", [autopilot])(rover) == broadcast(rover)
+    two = RoverFeed(broadcast, "truth", [autopilot, _autopilot(scenario, motion)])
+    assert two(rover) == rover
