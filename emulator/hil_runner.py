@@ -33,21 +33,26 @@ latency, and each companion's config holds what an integrator would write
 companion's own account of how it ended (its ``--stats-json``). Every child
 is stopped with SIGTERM (then SIGKILL after a grace period) on success,
 failure or Ctrl-C, and every socket here is closed before returning.
+
+This module is the run's orchestration; its parts, one job each:
+``hil_uav`` (a UAV's per-step scoring and pilot), ``hil_camera`` (the camera
+stream), ``hil_rover_feed`` (what the daemon hears of the rover),
+``hil_processes`` (starting, restarting, stopping the children),
+``hil_configs`` (their config files), ``hil_result`` (the result JSON's hil
+keys), ``faults.udp_relay`` and ``faults.forged_flags`` (the radio's faults
+and attacks).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import math
 import shutil
 import signal
-import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -55,10 +60,11 @@ import numpy as np
 
 from companion.flight_log import FlightRecorder
 from companion.flight_log.live_view import LiveView
-from companion.messages import LandingFlag, RoverState, VehicleTelemetry
+from companion.messages import RoverState, VehicleTelemetry
 from companion.rover_client import RoverLinkState
 from emulator.camera_renderer import CameraRenderer
 from emulator.fast_uav import start_state
+from emulator.faults.forged_flags import forge_as_rover
 from emulator.faults.udp_relay import LinkRelay
 from emulator.hil_camera import HilCamera
 from emulator.hil_configs import (
@@ -70,7 +76,10 @@ from emulator.hil_configs import (
     daemon_tables,
     toml_text,
 )
+from emulator.hil_processes import RESTART_AFTER_S, ChildProcesses, HilError
+from emulator.hil_result import add_hil_keys, companion_end, read_stats, worst_latencies
 from emulator.hil_rover_feed import RoverFeed
+from emulator.hil_uav import HilUav
 from emulator.loopback_ports import free_udp_port
 from emulator.pad_surface import pad_or_ground
 from emulator.pilot import Pilot
@@ -81,11 +90,10 @@ from emulator.realism.link import link_faults
 from emulator.realism.rover_broadcast import RoverBroadcast
 from emulator.realism.uav_realism import UavRealism
 from emulator.recorded_run import EMULATOR_MAP_ORIGIN
-from emulator.referee import CompanionEnd, Referee
+from emulator.referee import Referee
 from emulator.result import RunResult
 from emulator.rover_motion import RoverMotion
 from emulator.scenario import Scenario, UavSpec
-from emulator.touchdown import detect_contact
 from emulator.wind import WindField
 from rover_link.codec import ROVER_SEQ_BITS, RoverLinkCodec, SequenceCounter
 from rover_link.key_files import signing_key
@@ -110,41 +118,6 @@ EAR_ID = 0xFD
 """The referee's ear on the rover link: listens to the rover's signed flags, never speaks."""
 """Radio sender id of the emulator's rover-state feed (the rover is 0, UAVs their ids)."""
 PHYSICS_RATE_HZ = 200.0
-STOP_GRACE_S = 8.0
-START_GRACE_S = 30.0
-"""Real time allowed, on top of the scenario's max_time_s, for processes to start."""
-RESTART_AFTER_S = 2.0
-"""A killed process is started again this long after (systemd's RestartSec)."""
-SETTLE_S = 3.0
-"""Out of Offboard this long (and not being landed by PX4): nothing more will happen."""
-GROUNDED_AFTER_S = 20.0
-"""A vehicle the pilot could not engage within this long (real time) is grounded."""
-LEFT_PAD_M = 0.3
-FORGED_FLAGS = 10
-
-
-class HilError(RuntimeError):
-    """The hil run could not be set up (a process would not start, a port would not bind)."""
-
-
-@dataclass
-class HilUav:
-    spec: UavSpec
-    vehicle: EmulatedPx4
-    process: asyncio.subprocess.Process | None = None
-    config_path: Path | None = None
-    on_pad: bool = False
-    left_pad: bool = False
-    previous_z_m: float = 0.0
-    stats_path: Path | None = None
-    contacts_seen: int = 0
-    camera: HilCamera | None = None
-    realism: UavRealism | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-    pilot: Pilot | None = None
-    out_of_offboard_since_s: float | None = None
-    ever_offboard: bool = False
-    restarting: bool = False
 
 
 class HilRun:
@@ -174,6 +147,7 @@ class HilRun:
         self.motion = RoverMotion(scenario.rover)
         self._own_workdir = workdir is None
         self.workdir = workdir or Path(tempfile.mkdtemp(prefix="coopland-hil-"))
+        self.children = ChildProcesses(self.workdir)
         self.keys = HilKeys.generate([u.id for u in scenario.uavs])
         self.codec = RoverLinkCodec()
         self.rover_seq = SequenceCounter(ROVER_SEQ_BITS)
@@ -186,7 +160,6 @@ class HilRun:
         self._state_link: UdpRadioTransport | None = None
         self._ear: UdpRadioTransport | None = None
         self._heard = RoverLinkState(0.5, self.codec)
-        self._processes: list[asyncio.subprocess.Process] = []
         self._background: set[asyncio.Task[None]] = set()
         self._done_faults: set[str] = set()
         self._relays: list[LinkRelay] = []
@@ -230,58 +203,10 @@ class HilRun:
             estimate=realism.estimate_fn(),
         )
 
-    def _score(self, uav: HilUav, t_s: float) -> None:
-        state = uav.vehicle.state
-        z = float(state.position_m[2])
-        previous, uav.previous_z_m = uav.previous_z_m, z
-        if uav.spec.id in self.referee.down:
-            return
-        if uav.on_pad:
-            if z > self._rover.position_m[2] + LEFT_PAD_M:
-                uav.on_pad, uav.left_pad = False, True  # took off again for its goal
-            else:
-                self.referee.resting(
-                    uav.spec.id, state.position_m, self._rover, self.scenario.rover.pad_size_m
-                )
-            return
-        if z > self._rover.position_m[2] and z > 0.0:
-            return
-        # The vehicle clamps its velocity to the surface on contact: score the one before.
-        records = uav.vehicle.contacts
-        fresh = len(records) > uav.contacts_seen
-        uav.contacts_seen = len(records)
-        velocity = np.array(records[-1].velocity_mps) if fresh else state.velocity_mps
-        contact = detect_contact(
-            t_s,
-            state.position_m,
-            velocity,
-            self._rover,
-            self.scenario.rover.pad_size_m,
-            self.scenario.vehicle.max_touchdown_speed_mps,
-            previous,
-            self.scenario.rover.body_size_m,
-        )
-        if contact is None:
-            return
+    def _cleared_uav_id(self) -> int | None:
+        """Whom the rover's broadcast clears now, as the referee's ear heard it."""
         flag = self._heard.flag(time.monotonic())
-        self.referee.contact(
-            uav.spec.id,
-            contact,
-            self._rover,
-            autopilot_mode=uav.vehicle.mode.mavsdk_name,
-            cleared_uav_id=None if flag is None else flag.cleared_uav_id,
-            leaving=uav.left_pad,
-        )
-        if uav.spec.id not in self.referee.down:
-            uav.on_pad = True
-        result = self.referee.results[uav.spec.id]
-        log.info(
-            "uav %d: %s at t=%.2f s, error %.3f m",
-            uav.spec.id,
-            result.outcome,
-            t_s,
-            contact.error_m,
-        )
+        return None if flag is None else flag.cleared_uav_id
 
     def _true_telemetry(self, t_s: float) -> dict[int, VehicleTelemetry]:
         """Each airframe as it really is, for the ground-truth log."""
@@ -305,8 +230,8 @@ class HilRun:
             self._rover = self.motion.state_at(t)
             for uav in self.uavs:
                 uav.vehicle.advance_to(time.monotonic())
-                self._score(uav, t)
-                self._follow(uav, t)
+                uav.score(t, self._rover, self.scenario, self.referee, self._cleared_uav_id)
+                uav.follow(t)
             self.referee.separation(
                 t,
                 {u.spec.id: u.vehicle.state.position_m for u in self.uavs},
@@ -330,19 +255,6 @@ class HilRun:
             if delay < -0.25:
                 wake = loop.time()
             await asyncio.sleep(max(0.0, delay))
-
-    def _follow(self, uav: HilUav, t_s: float) -> None:
-        """The pilot acts; note when the vehicle left Offboard (the companion let go)."""
-        vehicle = uav.vehicle
-        if uav.pilot is not None and not uav.restarting:
-            done = uav.pilot.act(t_s, vehicle.rc_mode_switch)
-            if done is not None:
-                log.info("UAV %d: %s", uav.spec.id, done)
-        if vehicle.mode == modes.OFFBOARD:
-            uav.ever_offboard = True
-            uav.out_of_offboard_since_s = None
-        elif uav.out_of_offboard_since_s is None:
-            uav.out_of_offboard_since_s = t_s
 
     def _due(self, name: str, at_s: float | None, t_s: float) -> bool:
         """A fault that fires once, at ``at_s``."""
@@ -379,40 +291,19 @@ class HilRun:
         )
 
     async def _forge_as_rover(self) -> None:
-        """Flags clearing the stolen UAV, sealed with nothing but that UAV's own key files.
-
-        Signed as the rover with a signing key made from the UAV's secret, and
-        sealed as the UAV itself: both must be refused by every companion (the
-        rover's public key does not verify the first; the second is not the
-        rover's to send).
-        """
+        """Flags clearing the stolen UAV, sealed with nothing but its own key files."""
         forger = self.faults.uav[0] if self.faults.uav else max(u.spec.id for u in self.uavs)
-        secret = bytes.fromhex(self.keys.uav_keys_hex[forger])
-        rover_public = signing_key(bytes.fromhex(self.keys.rover_seed_hex)).public_key()
-        peers = tuple((HOST, port) for port in self._companion_radio_ports)
-        as_rover = LinkKeys(ROVER_ID, signing_key=signing_key(secret), uav_keys={forger: (secret,)})
-        as_itself = LinkKeys(
-            forger, rover_public_keys=(rover_public,), uav_keys={forger: (secret,)}
-        )
         flag = self._heard.flag(time.monotonic())
-        seq = 1 if flag is None else flag.seq + 1
-        for keys in (as_rover, as_itself):
-            link = await UdpRadioTransport.open(UdpSettings(bind=(HOST, 0), peers=peers, keys=keys))
-            try:
-                for k in range(FORGED_FLAGS):
-                    forged = LandingFlag(
-                        self.now_s(),
-                        True,
-                        forger,
-                        (forger,),
-                        seq=seq + k,
-                        engaged_uav_ids=(forger,),
-                    )
-                    await link.send_all(self.codec.encode_flag(forged))
-                    await asyncio.sleep(0.05)
-            finally:
-                await link.close()
-        log.info("forged %d flags clearing UAV %d with its own keys", 2 * FORGED_FLAGS, forger)
+        sent = await forge_as_rover(
+            self.keys.uav_keys_hex[forger],
+            self.keys.rover_seed_hex,
+            forger,
+            self._companion_radio_ports,
+            self.codec,
+            1 if flag is None else flag.seq + 1,
+            self.now_s,
+        )
+        log.info("forged %d flags clearing UAV %d with its own keys", sent, forger)
 
     def _faulted(self) -> list[HilUav]:
         return [u for u in self.uavs if self.faults.applies_to(u.spec.id)]
@@ -427,9 +318,7 @@ class HilRun:
         process = uav.process
         assert process is not None and uav.config_path is not None
         uav.restarting = True
-        with contextlib.suppress(ProcessLookupError):
-            process.kill()
-        await process.wait()
+        await self.children.kill(process)
         log.info("companion %d killed at t=%.2f s", uav.spec.id, self.now_s())
         await asyncio.sleep(RESTART_AFTER_S)
         uav.process = await self._start_companion(uav)
@@ -439,14 +328,10 @@ class HilRun:
 
     async def _restart_daemon(self) -> None:
         assert self.daemon is not None and self._daemon_config is not None
-        with contextlib.suppress(ProcessLookupError):
-            self.daemon.kill()
-        await self.daemon.wait()
+        await self.children.kill(self.daemon)
         log.info("rover daemon killed at t=%.2f s", self.now_s())
         await asyncio.sleep(RESTART_AFTER_S)
-        self.daemon = await self._spawn(
-            "rover-daemon", "-m", "rover_link", "daemon", "--config", str(self._daemon_config)
-        )
+        self.daemon = await self.children.daemon(self._daemon_config)
 
     async def _ear_loop(self) -> None:
         """The referee listens to the rover's broadcast like a UAV: whom it cleared, when."""
@@ -460,93 +345,14 @@ class HilRun:
                 if flag is not None:
                     self.referee.flag(now - self._t0, flag.cleared_uav_id)
 
-    def _settled(self, uav: HilUav, t_s: float) -> bool:
-        """Nothing more will happen to this UAV's score (see the module docstring)."""
-        if uav.spec.id in self.referee.down:
-            return True
-        if uav.restarting:
-            return False
-        if not uav.ever_offboard or (uav.pilot is not None and uav.pilot.wants_engage):
-            return t_s > GROUNDED_AFTER_S and not uav.ever_offboard  # the pilot cannot engage
-        vehicle = uav.vehicle
-        if vehicle.mode == modes.OFFBOARD or uav.out_of_offboard_since_s is None:
-            return False
-        if vehicle.mode in (modes.AUTO_LAND, modes.AUTO_RTL) and not vehicle.landed:
-            return False  # PX4 is landing it
-        return t_s - uav.out_of_offboard_since_s >= SETTLE_S
-
     def _done(self, t_s: float) -> bool:
-        return all(self._settled(u, t_s) for u in self.uavs)
+        return all(u.settled(t_s, self.referee) for u in self.uavs)
 
     # ---------------------------------------------------------------- processes
 
-    async def _spawn(self, name: str, *args: str) -> asyncio.subprocess.Process:
-        log_file = (self.workdir / f"{name}.log").open("ab")
-        try:
-            process = await asyncio.create_subprocess_exec(
-                sys.executable,
-                *args,
-                stdin=asyncio.subprocess.DEVNULL,
-                stdout=log_file,
-                stderr=log_file,
-            )
-        finally:
-            log_file.close()
-        self._processes.append(process)
-        return process
-
-    async def _companions_connected(self) -> None:
-        """Wait until every companion's MAVSDK has sent its PX4 a heartbeat.
-
-        A scenario's times (a pilot who takes over at 9 s, a camera that freezes at
-        5 s) mean "into the flight"; a loaded machine takes seconds to start a Python
-        process with OpenCV and MAVSDK, and a world clock started at the launch spent
-        them: the pilot then took over a vehicle that was never engaged. Meanwhile the
-        emulated PX4s run (they hold where they start and stream, as PX4 does before
-        anyone connects); the rover and the scenario's clock wait.
-        """
-        deadline = time.monotonic() + START_GRACE_S
-        while not all(u.vehicle.stats.peer_heartbeats > 0 for u in self.uavs):
-            for u in self.uavs:
-                u.vehicle.advance_to(time.monotonic())
-            for u in self.uavs:
-                if u.process is not None and u.process.returncode is not None:
-                    log = self.workdir / f"companion-{u.spec.id}.log"
-                    tail = log.read_text(errors="replace").strip().splitlines()[-3:]
-                    raise HilError(
-                        f"companion {u.spec.id} exited ({u.process.returncode}) before it "
-                        f"connected: {' | '.join(tail) or 'no output'}"
-                    )
-            if time.monotonic() > deadline:
-                raise HilError(f"the companions did not connect within {START_GRACE_S:.0f} s")
-            await asyncio.sleep(1.0 / PHYSICS_RATE_HZ)
-
     async def _start_companion(self, uav: HilUav) -> asyncio.subprocess.Process:
         assert uav.config_path is not None and uav.stats_path is not None
-        return await self._spawn(
-            f"companion-{uav.spec.id}",
-            "-m",
-            "companion",
-            "run",
-            "--config",
-            str(uav.config_path),
-            "--stats-json",
-            str(uav.stats_path),
-        )
-
-    async def _stop_processes(self) -> None:
-        alive = [p for p in self._processes if p.returncode is None]
-        for p in alive:
-            with contextlib.suppress(ProcessLookupError):
-                p.send_signal(signal.SIGTERM)
-        for p in alive:
-            try:
-                await asyncio.wait_for(p.wait(), STOP_GRACE_S)
-            except TimeoutError:
-                log.warning("pid %d ignored SIGTERM for %.0f s: killing it", p.pid, STOP_GRACE_S)
-                with contextlib.suppress(ProcessLookupError):
-                    p.kill()
-                await p.wait()
+        return await self.children.companion(uav.spec.id, uav.config_path, uav.stats_path)
 
     # ---------------------------------------------------------------- the run
 
@@ -602,9 +408,7 @@ class HilRun:
                     )
                 )
             )
-            self.daemon = await self._spawn(
-                "rover-daemon", "-m", "rover_link", "daemon", "--config", str(self._daemon_config)
-            )
+            self.daemon = await self.children.daemon(self._daemon_config)
             for index, (spec, mav_port, radio_port, rover_port, seed) in enumerate(
                 zip(scenario.uavs, mav_ports, radio_ports, to_rover_ports, seeds, strict=True)
             ):
@@ -668,7 +472,9 @@ class HilRun:
                     ),
                     frame_rate_hz=0,
                 )
-            await self._companions_connected()
+            await self.children.wait_connected(
+                [(u.spec.id, u.vehicle, u.process) for u in self.uavs]
+            )
             self._t0 = time.monotonic()  # the rover starts once every companion is connected
             world = asyncio.create_task(self._world_loop(stop), name="hil-world")
             loops = [
@@ -693,7 +499,7 @@ class HilRun:
             for task in [*loops, *self._background]:
                 task.cancel()
             await asyncio.gather(*loops, *self._background, return_exceptions=True)
-            await self._stop_processes()
+            await self.children.stop_all()
             for uav in self.uavs:
                 await uav.vehicle.stop()
                 if uav.camera is not None:
@@ -708,30 +514,18 @@ class HilRun:
         sim_time = self.now_s()
         return self._result(sim_time, time.perf_counter() - wall_start)
 
-    def _companion_end(self, uav: HilUav, stats: dict[str, Any]) -> CompanionEnd:
-        """How the companion says it ended (its last process's stats), for the referee."""
-        engaged = uav.ever_offboard or bool(stats.get("engagements"))
-        state = str(stats.get("engagement", "engaged" if engaged else "idle"))
-        if uav.pilot is not None and uav.pilot.took_over:
-            state = "handed_over"
-        reason = str(stats.get("reason", ""))
-        if stats.get("abort_reason"):
-            reason = f"landing aborted: {reason}"
-        if uav.restarting or uav.process is None or uav.process.returncode not in (0, None):
-            reason = (
-                reason or f"companion exited with status {uav.process and uav.process.returncode}"
-            )
-        return CompanionEnd(engaged, state, reason)
-
     def _result(self, sim_time_s: float, wall_time_s: float) -> dict[str, Any]:
-        stats_of: dict[int, dict[str, Any]] = {}
-        for uav in self.uavs:
-            stats: dict[str, Any] = {}
-            if uav.stats_path is not None and uav.stats_path.exists():
-                with contextlib.suppress(ValueError, OSError):
-                    stats = json.loads(uav.stats_path.read_text())
-            stats_of[uav.spec.id] = stats
-        ends = {u.spec.id: self._companion_end(u, stats_of[u.spec.id]) for u in self.uavs}
+        stats_of = {u.spec.id: read_stats(u.stats_path) for u in self.uavs}
+        ends = {
+            u.spec.id: companion_end(
+                stats_of[u.spec.id],
+                ever_offboard=u.ever_offboard,
+                took_over=u.pilot is not None and u.pilot.took_over,
+                restarting=u.restarting,
+                process=u.process,
+            )
+            for u in self.uavs
+        }
         result = RunResult(
             scenario=self.scenario.name,
             mode="hil",
@@ -745,26 +539,12 @@ class HilRun:
             faults=self.faults.injected(),
         )
         out = result.to_json()
-        p50s, p99s = [], []
         for uav, row in zip(self.uavs, out["uavs"], strict=True):
-            stats = stats_of[uav.spec.id]
-            row["companion_exit_status"] = uav.process.returncode if uav.process else None
-            row["setpoint_latency_p50_ms"] = stats.get("setpoint_latency_p50_ms")
-            row["setpoint_latency_p99_ms"] = stats.get("setpoint_latency_p99_ms")
-            row["setpoints_received"] = uav.vehicle.stats.setpoints
-            row["engagement"] = stats.get("engagement")
-            refused = stats.get("link_refused") or {}
-            row["link_frames_forged"] = sum(
-                int(refused.get(k, 0)) for k in ("forged", "role", "unknown_sender")
-            )
-            row["link_frames_replayed"] = int(refused.get("replayed", 0)) + int(
-                refused.get("stale", 0)
-            )
-            if row["setpoint_latency_p50_ms"] is not None:
-                p50s.append(row["setpoint_latency_p50_ms"])
-                p99s.append(row["setpoint_latency_p99_ms"])
-        out["setpoint_latency_p50_ms"] = max(p50s) if p50s else None
-        out["setpoint_latency_p99_ms"] = max(p99s) if p99s else None
+            exit_status = uav.process.returncode if uav.process else None
+            add_hil_keys(row, stats_of[uav.spec.id], exit_status, uav.vehicle.stats.setpoints)
+        out["setpoint_latency_p50_ms"], out["setpoint_latency_p99_ms"] = worst_latencies(
+            out["uavs"]
+        )
         out["rover_daemon_exit_status"] = self.daemon.returncode if self.daemon else None
         out["logs"] = str(self.workdir)
         self.result = result
