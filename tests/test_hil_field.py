@@ -140,6 +140,7 @@ def _white(series: np.ndarray) -> np.ndarray:
     return np.std(np.diff(series, axis=0), axis=0) / math.sqrt(2.0)
 
 
+@pytest.mark.slow  # real time, ~30 s: CI runs it on one Python (tests/conftest.py)
 @pytest.mark.asyncio
 @pytest.mark.timeout(150)
 async def test_hil_field_px4_streams_its_estimate_and_the_uav_still_lands_safely():
