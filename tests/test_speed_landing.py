@@ -10,6 +10,7 @@ the lift the drag needs, the observer's bound, the broadcast fused in the
 rover's frame — are checked on their own below.
 """
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -31,9 +32,12 @@ from companion.control.disturbance_observer import DisturbanceObserver
 from companion.control.error_state import Station
 from companion.control.landing_controller import ControllerConfig, SdreLandingController
 from companion.estimation.cooperative_estimator import CooperativeKalman
+from companion.estimation.truth import TruthEstimator
 from companion.messages import FlightMode, TargetEstimate, VehicleTelemetry
+from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
 from emulator.fast_runner import run_fast
 from emulator.scenario_loader import load_scenario
+from rover_link.messages import LandingFlag, RoverState
 
 REPO = Path(__file__).resolve().parents[1]
 ROAD_20 = REPO / "scenarios" / "straight-20mps.toml"
@@ -265,3 +269,47 @@ def test_cooperative_filter_learns_the_rover_frames_rotation_from_camera_fixes()
         rel = rel + (rover_v - uav_v) * dt
     assert math.degrees(kalman.rotation_rad) == pytest.approx(5.0, abs=0.5)
     assert kalman.velocity_xy == pytest.approx(rover_v - uav_v, abs=0.05)
+
+
+def test_spool_down_after_a_sensed_touchdown_keeps_the_pacing_tilt():
+    """Over a 20 m/s rover the thrust ramps to idle at the tilt that kept pace, not level.
+
+    Levelled while still floating a few cm up in ground effect, the UAV braked on its drag
+    (5 m/s²) and met the pad 1.67 m/s slower than it moved (field, 20 m/s road).
+    """
+    pipeline = LandingPipeline(PipelineConfig(uav_id=1), TruthEstimator())
+    rover = RoverState(0.0, (2.0, 0.0, 0.4), (20.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    flag = LandingFlag(0.0, False, 1)  # cleared, not yet safe: it paces close behind
+    last, x, v = None, 0.0, 20.0
+    for i in range(300):  # a point mass with the default airframe's drag, pacing 2 m behind
+        t = i * 0.02
+        pitch = 0.0 if last is None else last.pitch_rad
+        thrust = 0.5 if last is None else last.thrust
+        telemetry = VehicleTelemetry(
+            t_s=t,
+            position_m=(x, 0.0, 10.0),
+            velocity_mps=(v, 0.0, 0.0),
+            roll_rad=0.0,
+            pitch_rad=pitch,
+            yaw_rad=0.0,
+        )
+        moved = dataclasses.replace(rover, t_s=t, position_m=(2.0 + 20.0 * t, 0.0, 0.4))
+        flag = dataclasses.replace(flag, t_s=t)
+        last = pipeline.step(CycleInputs(telemetry, flag, None, moved)).setpoint
+        v += (thrust / 0.5 * GRAVITY_MPS2 * math.sin(pitch) - 0.25 * v) * 0.02
+        x += v * 0.02
+    assert last is not None and math.degrees(last.pitch_rad) > 20.0
+    pipeline.automaton._switch(
+        telemetry.t_s, FlightMode.LANDED, "touchdown: the descent stopped on the pad"
+    )
+    ramp = [
+        pipeline.step(
+            CycleInputs(
+                dataclasses.replace(telemetry, t_s=telemetry.t_s + k * 0.2), flag, None, moved
+            )
+        ).setpoint
+        for k in range(1, 6)
+    ]
+    assert all(s is not None and s.pitch_rad == pytest.approx(last.pitch_rad) for s in ramp)
+    thrusts = [s.thrust for s in ramp]
+    assert thrusts == sorted(thrusts, reverse=True) and thrusts[-1] < 0.3 * last.thrust
