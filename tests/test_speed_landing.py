@@ -4,10 +4,11 @@ Both scenarios start as a car leaves a junction: the UAV hovers 8 m behind and
 10 m above the parked rover, follows it while it accelerates (the pad in the
 camera's view all the way, so the cooperative estimator learns the rover
 frame's rotation), and the rover clears it only once it has driven steady and
-straight at full speed. They land in fast mode, and the 20 m/s one in hil
-(real processes, MAVSDK, the UDP radio). The pieces — the intercept profile,
-the lift the drag needs, the observer's bound, the broadcast fused in the
-rover's frame — are checked on their own below.
+straight at full speed. They land in fast mode, ideal and field profile, and
+the 20 m/s one in hil (real processes, MAVSDK, the UDP radio). The pieces —
+the intercept profile, the lift the drag needs, the observer's bound, the
+broadcast fused in the rover's frame, the spool-down's tilt — are checked on
+their own below.
 """
 
 import dataclasses
@@ -36,6 +37,7 @@ from companion.estimation.truth import TruthEstimator
 from companion.messages import FlightMode, TargetEstimate, VehicleTelemetry
 from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
 from emulator.fast_runner import run_fast
+from emulator.realism import FIELD
 from emulator.scenario_loader import load_scenario
 from rover_link.messages import LandingFlag, RoverState
 
@@ -59,6 +61,16 @@ ROADS = [(ROAD_20, 20.0, 0), (ROAD_30, 30.6, 0)]
 @pytest.mark.parametrize(("path", "speed_mps", "max_aborts"), ROADS, ids=["20mps", "30.6mps"])
 def test_fast_road_lands_at_full_speed(path, speed_mps, max_aborts):
     _lands_at_full_speed(load_scenario(path), path, speed_mps, max_aborts)
+
+
+FIELD_ROADS = [(ROAD_20, 20.0, 0), (ROAD_30, 30.6, 1)]
+"""The same in the field profile: 30.6 m/s may lose the pad low once (seeds 0 and 3 of 0-3)."""
+
+
+@pytest.mark.parametrize(("path", "speed_mps", "max_aborts"), FIELD_ROADS, ids=["20mps", "30.6mps"])
+def test_fast_road_lands_at_full_speed_in_the_field_profile(path, speed_mps, max_aborts):
+    scenario = dataclasses.replace(load_scenario(path), realism=FIELD)
+    _lands_at_full_speed(scenario, path, speed_mps, max_aborts)
 
 
 def _lands_at_full_speed(scenario, path: Path, speed_mps: float, max_aborts: int) -> None:
