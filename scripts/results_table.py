@@ -8,7 +8,8 @@ table in README can be regenerated, not retyped:
     .venv/bin/python scripts/results_table.py --seeds 0 1 2 --workers 2 --json out/results.json
 
 Each cell is the worst UAV of the scenario (largest touchdown error, largest
-relative speed, the last touchdown, the sum of aborted descents); a scenario
+relative speed, the last touchdown), the p50/p95 over its UAVs of the time from
+the rover's last clearance to touchdown, and the sum of aborted descents; a scenario
 where some UAV did not land shows its outcome instead. The summary lines give
 the p95 of every UAV's touchdown error over the suite and the count of unsafe
 outcomes (SPEC §5.3), which must be zero.
@@ -56,7 +57,15 @@ def cell(runs: list[dict]) -> str:
     speed = max(u["touchdown_rel_speed_mps"] for u in uavs)
     last = max(u["time_to_land_s"] for u in uavs)
     aborts = sum(u["aborts"] for u in uavs)
-    return f"{err:.2f} m, {speed:.2f} m/s, {last:.1f} s, {aborts}"
+    return f"{err:.2f} m, {speed:.2f} m/s, {last:.1f} s, {_cleared(uavs)}, {aborts}"
+
+
+def _cleared(uavs: list[dict]) -> str:
+    """p50/p95 of the time from the rover's last clearance to touchdown (issue 15.5)."""
+    times = [u["cleared_to_touchdown_s"] for u in uavs if u["cleared_to_touchdown_s"] is not None]
+    if not times:
+        return "—"
+    return f"{np.percentile(times, 50):.1f}/{np.percentile(times, 95):.1f} s"
 
 
 def table(rows: list[dict], seeds: list[int]) -> str:
@@ -66,7 +75,8 @@ def table(rows: list[dict], seeds: list[int]) -> str:
         by[(r["scenario"], r["profile"])].append(r)
     lines = [
         f"| scenario (seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}) "
-        "| ideal: error, rel. speed, last touchdown, aborts | field: the same |",
+        "| ideal: error, rel. speed, last touchdown, cleared → touchdown p50/p95, aborts "
+        "| field: the same |",
         "|---|---|---|",
     ]
     for name in names:
@@ -81,7 +91,7 @@ def table(rows: list[dict], seeds: list[int]) -> str:
             f"{profile}: {len(errors)}/{len(uavs)} UAVs landed, touchdown error p50 "
             f"{np.percentile(errors, 50):.2f} m, p95 {np.percentile(errors, 95):.2f} m, "
             f"max {max(errors):.2f} m; relative speed p95 {np.percentile(speeds, 95):.2f} m/s; "
-            f"unsafe {unsafe}"
+            f"cleared → touchdown p50/p95 {_cleared(uavs)}; unsafe {unsafe}"
         )
     return "\n".join(lines)
 

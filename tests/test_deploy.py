@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import site
 import subprocess
@@ -216,6 +217,21 @@ def test_units_run_as_the_sandboxed_service_user_with_health_watchdog() -> None:
     assert "rover-link daemon --config /etc/coopland/rover.toml" in rover
     companion = (DEPLOY / "systemd" / "coopland-companion.service").read_text()
     assert "companion run --config /etc/coopland/companion.toml" in companion
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="needs systemd-analyze")
+def test_systemd_rates_both_units_exposure_at_most_2() -> None:
+    """Issue 13's bound: systemd's own rating of the sandbox, not our reading of the directives."""
+    for unit in UNITS:
+        rated = subprocess.run(
+            ["systemd-analyze", "security", "--offline=yes", str(DEPLOY / "systemd" / unit)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        match = re.search(r"Overall exposure level for \S+: ([0-9.]+)", rated.stdout)
+        assert match, f"{unit}: {rated.stdout[-300:]}{rated.stderr[-300:]}"
+        assert float(match.group(1)) <= 2.0, f"{unit}: exposure {match.group(1)}"
 
 
 def test_can0_bitrate_matches_the_can_example() -> None:

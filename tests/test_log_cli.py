@@ -311,7 +311,10 @@ async def test_a_service_stopped_cleanly_finishes_its_log_which_replays_identica
 
         async def stop_once_flying() -> None:
             await pilot_engages(vehicle)
-            while vehicle.stats.setpoints < 100:
+            # Counted from the engagement: the priming stream before it is not the pipeline's
+            # (on a loaded machine it was half of the first 100, and the log held 49 to replay).
+            engaged_at = vehicle.stats.setpoints
+            while vehicle.stats.setpoints - engaged_at < 100:
                 await asyncio.sleep(0.05)
             stop.set()
 
