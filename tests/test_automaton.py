@@ -131,3 +131,88 @@ def test_waiting_is_bounded_by_max_wait_s():
     a = LandingAutomaton(1, AutomatonConfig(max_wait_s=100.0))
     assert _run_until_aborted(a, lambda t: _flag(t, cleared=2), _seen, 200) == 100
     assert a.abort_condition is Condition.WAITED_TOO_LONG
+
+
+def _low(t, height, vz, landed=False):
+    """The descent's last centimetres: estimated height and vertical speed."""
+    telemetry = VehicleTelemetry(t, (0, 0, height), (0, 0, vz), 0, 0, 0, landed=landed)
+    estimate = TargetEstimate(t, "vision", (0, 0, -height), (0, 0, -vz), (0, 0, 0), 0, 0)
+    return telemetry, estimate
+
+
+def _descending(cfg: AutomatonConfig) -> LandingAutomaton:
+    a = LandingAutomaton(1, cfg)
+    a.update(_telemetry(0), _flag(0), _estimate(0))
+    assert a.mode is FlightMode.LAND
+    return a
+
+
+def test_a_descent_stopped_low_over_the_pad_is_a_touchdown():
+    a = _descending(AutomatonConfig(touch_height_m=0.3, touch_rest_s=0.2))
+    for i in range(12):
+        telemetry, estimate = _low(1 + 0.02 * i, 0.05, -0.02)
+        transition = a.update(telemetry, _flag(telemetry.t_s), estimate)
+        if transition is not None:
+            break
+    assert transition is not None and transition.to_mode is FlightMode.LANDED
+    assert transition.reason == "touchdown: the descent stopped on the pad"
+
+
+def test_climbing_before_px4_confirms_the_touchdown_flies_the_descent_again():
+    """Spooling down from a float in ground effect: it rose, then fell at 1 m/s (before)."""
+    a = _descending(AutomatonConfig(touch_height_m=0.3, touch_rest_s=0.2, touch_rise_mps=0.2))
+    t = 1.0
+    while a.mode is FlightMode.LAND:
+        telemetry, estimate = _low(t, 0.05, 0.0)
+        a.update(telemetry, _flag(t), estimate)
+        t += 0.02
+    assert a.mode is FlightMode.LANDED
+    telemetry, estimate = _low(t, 0.07, 0.15)  # still within the threshold
+    assert a.update(telemetry, _flag(t), estimate) is None
+    telemetry, estimate = _low(t + 0.02, 0.09, 0.3)
+    back = a.update(telemetry, _flag(t + 0.02), estimate)
+    assert back is not None and back.to_mode is FlightMode.LAND
+    assert back.reason == "touchdown not confirmed: climbing"
+
+
+def test_once_px4_has_landed_a_bounce_does_not_restart_the_descent():
+    a = _descending(AutomatonConfig(has_goal=False))
+    telemetry, estimate = _low(1.0, 0.0, 0.0, landed=True)
+    assert a.update(telemetry, _flag(1.0), estimate).to_mode is FlightMode.LANDED
+    telemetry, estimate = _low(1.02, 0.02, 0.4, landed=False)
+    assert a.update(telemetry, _flag(1.02), estimate) is None
+    assert a.mode is FlightMode.LANDED
+
+
+def _off(t, height, rel_xy, rel_v_xy=(0.0, 0.0), vz=-0.4):
+    telemetry = VehicleTelemetry(t, (0, 0, height), (0, 0, vz), 0, 0, 0)
+    estimate = TargetEstimate(
+        t, "cooperative", (*rel_xy, -height), (*rel_v_xy, -vz), (0, 0, 0), 0, 0
+    )
+    return telemetry, estimate
+
+
+def test_low_in_the_descent_a_pad_that_will_be_missed_is_gone_around():
+    """The staircase corners: the rover turns faster than the UAV can follow, low down."""
+    cfg = AutomatonConfig(commit_height_m=0.5, miss_radius_m=0.45, miss_lookahead_s=0.3)
+    a = _descending(cfg)
+    # Centred, or off but closing: the descent goes on.
+    assert a.update(*_with_flag(_off(1.0, 0.4, (0.1, 0.0)))) is None
+    assert a.update(*_with_flag(_off(1.02, 0.4, (0.5, 0.0), (-0.5, 0.0)))) is None
+    # Above commit height the glide cone and the other aborts decide, not this.
+    assert a.update(*_with_flag(_off(1.04, 0.8, (0.9, 0.0)))) is None
+    # Low, and the pad 0.6 m away and drifting off: go around.
+    back = a.update(*_with_flag(_off(1.06, 0.3, (0.5, 0.0), (0.5, 0.0))))
+    assert back is not None and back.to_mode is FlightMode.HOVER_TRACK
+    assert back.reason == "abort: missing the pad"
+
+
+def test_a_uav_that_has_stopped_sinking_is_not_lifted_off_the_pad_edge():
+    a = _descending(AutomatonConfig(commit_height_m=0.5, miss_radius_m=0.45))
+    assert a.update(*_with_flag(_off(1.0, 0.2, (0.55, 0.0), vz=0.0))) is None
+    assert a.mode is FlightMode.LAND
+
+
+def _with_flag(pair):
+    telemetry, estimate = pair
+    return telemetry, _flag(telemetry.t_s), estimate

@@ -85,7 +85,13 @@ def _lands_at_full_speed(scenario, path: Path, speed_mps: float, max_aborts: int
     assert uav.touchdown_error_m < 0.3
     assert uav.touchdown_rel_speed_mps < 0.8
     # Every descent starts, and the touchdown happens, with the rover at full speed.
-    lands = [t.t_s for t in trace.uavs[1].transitions if t.to_mode is FlightMode.LAND]
+    # (Descents start from HOVER_TRACK; a LANDED -> LAND is the same descent flown on after a
+    # sensed touchdown PX4 did not confirm.)
+    lands = [
+        t.t_s
+        for t in trace.uavs[1].transitions
+        if t.to_mode is FlightMode.LAND and t.from_mode is FlightMode.HOVER_TRACK
+    ]
     assert len(lands) == 1 + uav.aborts and lands[0] > top_at_s
     assert uav.time_to_land_s is not None and uav.time_to_land_s > top_at_s
     assert uav.time_to_land_s - lands[0] < 15.0  # one descent (and a retry), no search

@@ -25,6 +25,7 @@ Each abort records its ``abort_condition``, the fault table's row.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from companion.messages import (
@@ -53,6 +54,12 @@ class AutomatonConfig:
     """Below this estimated height, a descent that has stopped is resting on the pad."""
     touch_rest_mps: float = 0.1
     touch_rest_s: float = 0.2
+    miss_radius_m: float = 0.45
+    """Low in the descent, the pad predicted farther than this: go around (the pad is 1 m²)."""
+    miss_lookahead_s: float = 0.3
+    touch_rise_mps: float = 0.2
+    """Climbing faster than this before PX4's land detector speaks: the sensed touchdown
+    was a float in ground effect, and the descent is flown again."""
 
 
 def _since(started_s: float | None, active: bool, t_s: float) -> float | None:
@@ -124,17 +131,26 @@ class LandingAutomaton:
                     "touchdown" if telemetry.landed else "touchdown: the descent stopped on the pad"
                 )
                 return self._switch(t_s, FlightMode.LANDED, reason)
+            if self._missing_the_pad(telemetry, estimate, height):
+                return self._switch(t_s, FlightMode.HOVER_TRACK, "abort: missing the pad")
             stale = estimate is None or estimate.fix_age_s > cfg.lost_in_land_s
             if stale and height > cfg.final_height_m:
                 return self._switch(t_s, FlightMode.HOVER_TRACK, "abort: target lost")
             if not self.cleared_to_land(flag) and height > self.config.commit_height_m:
                 reason = "rover: unsafe" if flag is not None and not flag.safe else "not cleared"
                 return self._switch(t_s, FlightMode.HOVER_TRACK, f"abort: {reason}")
-        elif mode is FlightMode.LANDED and self.config.has_goal:
+        elif mode is FlightMode.LANDED:
             if self._landed_at_s is None and telemetry.landed:
                 self._landed_at_s = t_s
+            if self._sensed_touchdown_failed(telemetry):
+                self._rest_since_s = None
+                return self._switch(t_s, FlightMode.LAND, "touchdown not confirmed: climbing")
             landed_at = self._landed_at_s
-            if landed_at is not None and t_s - landed_at >= self.config.wait_after_landing_s:
+            if (
+                self.config.has_goal
+                and landed_at is not None
+                and t_s - landed_at >= self.config.wait_after_landing_s
+            ):
                 return self._switch(t_s, FlightMode.TAKEOFF, "waited on the pad")
         return None
 
@@ -146,13 +162,55 @@ class LandingAutomaton:
         thrust spike (a height estimate reading low, ground effect) lifts it off
         the pad's friction — seen in the field profile: the pad drove away under
         it. A descent commanded at the touchdown speed that has stopped (vertical
-        speed above ``-touch_rest_mps`` for ``touch_rest_s``) below
-        ``touch_height_m`` is the contact; the pipeline then idles the motors.
+        speed within ±``touch_rest_mps`` for ``touch_rest_s``) below
+        ``touch_height_m`` is the contact; the pipeline then idles the motors. Not
+        asked: that the pad moves with it. Over a rover turning under it a UAV that
+        keeps flying its descent slid off the pad (Fig. 6e, field), one that idles
+        met it 1 m/s too fast (the campaign's staircase at 4 m/s): neither is safe,
+        and the cure is not descending into such a turn (issue 15.4).
         """
         cfg = self.config
-        stopped = height_m < cfg.touch_height_m and telemetry.velocity_mps[2] > -cfg.touch_rest_mps
+        vz = telemetry.velocity_mps[2]
+        stopped = height_m < cfg.touch_height_m and -cfg.touch_rest_mps < vz < cfg.touch_rest_mps
         self._rest_since_s = _since(self._rest_since_s, stopped, t_s)
         return self._rest_since_s is not None and t_s - self._rest_since_s >= cfg.touch_rest_s
+
+    def _missing_the_pad(
+        self, telemetry: VehicleTelemetry, estimate: TargetEstimate | None, height_m: float
+    ) -> bool:
+        """Low over the pad, where the descent is otherwise finished, it will touch down off it.
+
+        Below ``commit_height_m`` nothing else turns a descent back (a flag that drops, a
+        pad that leaves the camera's view): right for a UAV over the pad, and how the field
+        campaign's staircase corners (4–6 m/s, the rover turning faster than a 35° tilt
+        can follow) ended with UAVs on the rover's body beside the pad or on the ground
+        beside the rover, 2–3 m out, still in Offboard. Where the pad will be in
+        ``miss_lookahead_s`` (the estimate's relative motion) more than ``miss_radius_m``
+        from the UAV, it goes around: back to HOVER_TRACK, which climbs to the close track.
+        Only while it still sinks: a UAV that has stopped may be on the pad already (the
+        estimate's height is off by a decimetre or two in the field), and lifting it off
+        there is worse than anything the pad's edge does.
+        """
+        cfg = self.config
+        sinking = telemetry.velocity_mps[2] < -cfg.touch_rest_mps
+        if estimate is None or height_m > cfg.commit_height_m or not sinking:
+            return False
+        (px, py, _), (vx, vy, _) = estimate.rel_position_m, estimate.rel_velocity_mps
+        ahead = cfg.miss_lookahead_s
+        return math.hypot(px + vx * ahead, py + vy * ahead) > cfg.miss_radius_m
+
+    def _sensed_touchdown_failed(self, telemetry: VehicleTelemetry) -> bool:
+        """The motors are spooling down on a touchdown PX4 has not confirmed, and it climbs.
+
+        Found by the field campaign (2 m/s gusts, 4 m/s rover): a UAV floating 4–7 cm
+        over the pad in ground effect read as resting; spooling down from its last
+        thrust it first rose 0.1 m, then fell onto the pad at 1.0 m/s (hard_landing).
+        """
+        return (
+            not telemetry.landed
+            and self._landed_at_s is None
+            and telemetry.velocity_mps[2] > self.config.touch_rise_mps
+        )
 
     def _escalation(
         self, t_s: float, tracking: bool, flag: LandingFlag | None

@@ -59,6 +59,8 @@ class Condition(enum.Enum):
     CAMERA_FROZEN = "the camera repeats one image while the vehicle moves"
     TARGET_LOST = "no fresh fix of the pad during the descent"
     TARGET_LOST_LONG = "no usable estimate for lost_abort_s"
+    PAD_MISSED = "low in the descent, the pad will not be under the UAV"
+    TOUCHDOWN_UNCONFIRMED = "climbing after a touchdown the companion sensed, before PX4's"
     ROVER_LINK_SILENT = "no fresh landing flag"
     ROVER_LINK_SILENT_LONG = "no landing flag for rover_silent_abort_s"
     ROVER_UNSAFE = "the rover says landing is unsafe"
@@ -171,6 +173,20 @@ FAULT_TABLE: tuple[Rule, ...] = (
         Action.ABORT_DESCENT,
         "fix older than lost_in_land_s (0.6 s) above final_height_m (0.5 m); "
         "below it the descent is finished",
+        "landing.automaton",
+    ),
+    Rule(
+        Condition.PAD_MISSED,
+        Action.ABORT_DESCENT,
+        "below commit_height_m (0.5 m), still sinking, the pad predicted 0.3 s ahead "
+        "farther than miss_radius_m (0.45 m): go around to the close track",
+        "landing.automaton",
+    ),
+    Rule(
+        Condition.TOUCHDOWN_UNCONFIRMED,
+        Action.ABORT_DESCENT,
+        "rising faster than touch_rise_mps (0.2 m/s) while the motors spool down and PX4 "
+        "has not reported the landing: the spool-down ends, the descent is flown again",
         "landing.automaton",
     ),
     Rule(
