@@ -160,17 +160,28 @@ def test_a_descent_stopped_low_over_the_pad_is_a_touchdown():
 
 def test_climbing_before_px4_confirms_the_touchdown_flies_the_descent_again():
     """Spooling down from a float in ground effect: it rose, then fell at 1 m/s (before)."""
-    a = _descending(AutomatonConfig(touch_height_m=0.3, touch_rest_s=0.2, touch_rise_mps=0.2))
+    a = _descending(
+        AutomatonConfig(touch_height_m=0.3, touch_rest_s=0.2, touch_rise_mps=0.1, touch_rise_s=0.1)
+    )
     t = 1.0
     while a.mode is FlightMode.LAND:
         telemetry, estimate = _low(t, 0.05, 0.0)
         a.update(telemetry, _flag(t), estimate)
         t += 0.02
     assert a.mode is FlightMode.LANDED
-    telemetry, estimate = _low(t, 0.07, 0.15)  # still within the threshold
+    telemetry, estimate = _low(t, 0.07, 0.05)  # below the threshold
     assert a.update(telemetry, _flag(t), estimate) is None
-    telemetry, estimate = _low(t + 0.02, 0.09, 0.3)
-    back = a.update(telemetry, _flag(t + 0.02), estimate)
+    for i in range(1, 5):  # a bounce: up for less than touch_rise_s
+        telemetry, estimate = _low(t + 0.02 * i, 0.07, 0.3)
+        assert a.update(telemetry, _flag(telemetry.t_s), estimate) is None
+    telemetry, estimate = _low(t + 0.1, 0.07, 0.0)
+    assert a.update(telemetry, _flag(t + 0.1), estimate) is None
+    t += 0.12
+    for i in range(6):
+        telemetry, estimate = _low(t + 0.02 * i, 0.09, 0.3)
+        back = a.update(telemetry, _flag(telemetry.t_s), estimate)
+        if back is not None:
+            break
     assert back is not None and back.to_mode is FlightMode.LAND
     assert back.reason == "touchdown not confirmed: climbing"
 

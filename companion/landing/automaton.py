@@ -57,9 +57,11 @@ class AutomatonConfig:
     miss_radius_m: float = 0.45
     """Low in the descent, the pad predicted farther than this: go around (the pad is 1 m²)."""
     miss_lookahead_s: float = 0.3
-    touch_rise_mps: float = 0.2
+    touch_rise_mps: float = 0.1
+    touch_rise_s: float = 0.1
     """Climbing faster than this before PX4's land detector speaks: the sensed touchdown
-    was a float in ground effect, and the descent is flown again."""
+    was a float in ground effect, and the descent is flown again. For ``touch_rise_s``: a
+    bounce off the pad at the contact is not a climb."""
 
 
 def _since(started_s: float | None, active: bool, t_s: float) -> float | None:
@@ -81,6 +83,7 @@ class LandingAutomaton:
         self._unsafe_since_s: float | None = None
         self._started_s: float | None = None
         self._rest_since_s: float | None = None
+        self._rise_since_s: float | None = None
         self.abort_reason = ""
         self.abort_condition: Condition | None = None
 
@@ -143,7 +146,7 @@ class LandingAutomaton:
             if self._landed_at_s is None and telemetry.landed:
                 self._landed_at_s = t_s
             if self._sensed_touchdown_failed(telemetry):
-                self._rest_since_s = None
+                self._rest_since_s = self._rise_since_s = None
                 return self._switch(t_s, FlightMode.LAND, "touchdown not confirmed: climbing")
             landed_at = self._landed_at_s
             if (
@@ -162,7 +165,7 @@ class LandingAutomaton:
         thrust spike (a height estimate reading low, ground effect) lifts it off
         the pad's friction — seen in the field profile: the pad drove away under
         it. A descent commanded at the touchdown speed that has stopped (vertical
-        speed within ±``touch_rest_mps`` for ``touch_rest_s``) below
+        speed above ``-touch_rest_mps`` for ``touch_rest_s``) below
         ``touch_height_m`` is the contact; the pipeline then idles the motors. Not
         asked: that the pad moves with it. Over a rover turning under it a UAV that
         keeps flying its descent slid off the pad (Fig. 6e, field), one that idles
@@ -170,8 +173,7 @@ class LandingAutomaton:
         and the cure is not descending into such a turn (issue 15.4).
         """
         cfg = self.config
-        vz = telemetry.velocity_mps[2]
-        stopped = height_m < cfg.touch_height_m and -cfg.touch_rest_mps < vz < cfg.touch_rest_mps
+        stopped = height_m < cfg.touch_height_m and telemetry.velocity_mps[2] > -cfg.touch_rest_mps
         self._rest_since_s = _since(self._rest_since_s, stopped, t_s)
         return self._rest_since_s is not None and t_s - self._rest_since_s >= cfg.touch_rest_s
 
@@ -206,10 +208,15 @@ class LandingAutomaton:
         over the pad in ground effect read as resting; spooling down from its last
         thrust it first rose 0.1 m, then fell onto the pad at 1.0 m/s (hard_landing).
         """
-        return (
+        cfg = self.config
+        rising = (
             not telemetry.landed
             and self._landed_at_s is None
-            and telemetry.velocity_mps[2] > self.config.touch_rise_mps
+            and telemetry.velocity_mps[2] > cfg.touch_rise_mps
+        )
+        self._rise_since_s = _since(self._rise_since_s, rising, telemetry.t_s)
+        return self._rise_since_s is not None and telemetry.t_s - self._rise_since_s >= (
+            cfg.touch_rise_s
         )
 
     def _escalation(

@@ -185,7 +185,8 @@ FAULT_TABLE: tuple[Rule, ...] = (
     Rule(
         Condition.TOUCHDOWN_UNCONFIRMED,
         Action.ABORT_DESCENT,
-        "rising faster than touch_rise_mps (0.2 m/s) while the motors spool down and PX4 "
+        "rising faster than touch_rise_mps (0.1 m/s) for touch_rise_s (0.1 s) while the "
+        "motors spool down and PX4 "
         "has not reported the landing: the spool-down ends, the descent is flown again",
         "landing.automaton",
     ),
