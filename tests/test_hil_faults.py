@@ -32,7 +32,14 @@ async def fly(run: HilRun, watch=None) -> dict:
     stop = asyncio.Event()
     watcher = asyncio.create_task(watch(run)) if watch is not None else None
     try:
-        return await asyncio.wait_for(run.run(stop), 120.0)
+        out = await asyncio.wait_for(run.run(stop), 120.0)
+        # A real-time run that fails on a CI machine is gone with it: what the companion
+        # and the rover daemon logged travels in the result for the assertion to print.
+        out["log_tails"] = {
+            path.name: path.read_text(errors="replace").splitlines()[-25:]
+            for path in sorted(run.workdir.glob("*.log"))
+        }
+        return out
     finally:
         if watcher is not None:
             watcher.cancel()
@@ -132,7 +139,7 @@ async def test_hil_rover_restart_a_lossy_late_radio_and_a_brief_unsafe_rover_sti
     run = HilRun(scenario("paper-6b-straight-2mps", faults, estimator="truth"))
     out = await fly(run)
     (uav,) = out["uavs"]
-    assert out["unsafe"] == 0 and uav["outcome"] == "landed", uav
+    assert out["unsafe"] == 0 and uav["outcome"] == "landed", (uav["outcome"], uav["reason"], out["log_tails"])
     assert out["rover_daemon_exit_status"] == 0  # the restarted daemon, stopped cleanly
     (relay,) = run._relays
     assert relay.dropped > 0 and relay.forwarded > 0  # the radio really lost datagrams

@@ -61,6 +61,8 @@ from companion.estimation.vision_estimator import (
 from companion.messages import CameraFrame, RoverState, TargetEstimate, VehicleTelemetry
 
 _ROTATION = 4
+_BIAS = [5, 6]
+_DIM = 7
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,10 @@ class BroadcastTuning:
     velocity_std_mps: float = 0.2
     rotation_std_deg: float = 10.0
     rotation_walk_dps: float = 0.01
+    velocity_bias_std_mps: float = 0.1
+    """Prior spread of β, the gap between the broadcast and what the camera sees (SPEC §5.6's
+    autopilot velocity bias, 0.05 m/s, doubled)."""
+    velocity_bias_tau_s: float = 30.0
     max_broadcast_age_s: float = 0.5
     blind_valid_sigma_m: float = 10.0
 
@@ -81,15 +87,26 @@ def rotate(vec_x: float, vec_y: float, angle_rad: float) -> tuple[float, float]:
 
 
 class CooperativeKalman(TargetKalman):
-    """X = [x, v_x, y, v_y, δ]: the paper's filter and the rover frame's rotation."""
+    """X = [x, v_x, y, v_y, δ, β_x, β_y]: the paper's filter, the rover frame's rotation, and β.
+
+    β is the UAV's own velocity error as the broadcast reveals it: the rover's
+    ground velocity is v_rel + v_UAV, but the autopilot's v_UAV is off by a
+    slowly wandering bias (SPEC §5.6: 0.05 m/s, τ = 30 s), so the broadcast
+    measures v_rel + v̂_UAV + β. Without β the filter took the bias for
+    relative motion: the controller saw the pad closing 0.1–0.15 m/s faster
+    than it did, stopped short, and the last half metre, flown blind on that
+    velocity, drifted 0.15 m more — Fig. 10a's second UAV touched down 0.31 m
+    behind the centre (field profile). The camera's fixes pin v_rel, so β is
+    observable whenever the pad is in view; blind, it holds its last value.
+    """
 
     def __init__(
         self, tuning: KalmanTuning | None = None, broadcast: BroadcastTuning | None = None
     ) -> None:
         super().__init__(tuning)
         self.broadcast = broadcast or BroadcastTuning()
-        self._kf = KalmanFilter(dim_x=5, dim_z=2, dim_u=2)
-        h = np.zeros((2, 5))
+        self._kf = KalmanFilter(dim_x=_DIM, dim_z=2, dim_u=2)
+        h = np.zeros((2, _DIM))
         h[0, 0] = h[1, 2] = 1.0
         self._kf.H = h
         self._kf.R = np.eye(2) * self.tuning.measurement_std_m**2
@@ -99,6 +116,8 @@ class CooperativeKalman(TargetKalman):
         self._step_matrices = StepMatrixCache(self._build_matrices)
         self._rotation_var = math.radians(self.broadcast.rotation_std_deg) ** 2
         self._rotation = 0.0
+        self._bias = np.zeros(2)
+        self._bias_cov = np.eye(2) * self.broadcast.velocity_bias_std_mps**2
 
     @property
     def rotation_rad(self) -> float:
@@ -120,25 +139,46 @@ class CooperativeKalman(TargetKalman):
         velocity_xy: tuple[float, float] = (0.0, 0.0),
         age_s: float = 0.0,
     ) -> None:
-        """As the paper's filter; δ and its spread carry over a re-initialisation."""
+        """As the paper's filter; δ, β and their spreads carry over a re-initialisation.
+
+        Both belong to the vehicles (the rover's frame, the autopilot's velocity),
+        not to the track that was lost.
+        """
         if self.initialised:
             self._rotation = float(self._kf.x[_ROTATION, 0])
             self._rotation_var = float(self._kf.P[_ROTATION, _ROTATION])
+            self._bias = self._kf.x[_BIAS, 0].copy()
+            self._bias_cov = self._kf.P[np.ix_(_BIAS, _BIAS)].copy()
         super().initialise(measurement_xy, measurement_cov, velocity_xy, age_s)
         self._kf.x[_ROTATION, 0] = self._rotation
+        self._kf.x[_BIAS, 0] = self._bias
+        self._kf.P[np.ix_(_BIAS, _BIAS)] = self._bias_cov
+
+    @property
+    def velocity_bias_xy(self) -> np.ndarray:
+        """β: what the broadcast says the UAV's own velocity is off by (zero until learnt)."""
+        if not self.initialised:
+            return np.zeros(2)
+        return self._kf.x[_BIAS, 0].copy()
 
     def _extend_prior(self, p: np.ndarray) -> None:
         p[_ROTATION, _ROTATION] = self._rotation_var
+        p[np.ix_(_BIAS, _BIAS)] = self._bias_cov
 
     def _build_matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        f = np.eye(5)
+        f = np.eye(_DIM)
         f[:4, :4] = transition_matrix(dt_s)
-        b = np.zeros((5, 2))
+        b = np.zeros((_DIM, 2))
         b[:4, :] = control_matrix(dt_s)
-        q = np.zeros((5, 5))
+        q = np.zeros((_DIM, _DIM))
         s = np.array([dt_s**1.5, dt_s**0.5, dt_s**1.5, dt_s**0.5])
         q[:4, :4] = self._q_unit * np.outer(s, s)
         q[_ROTATION, _ROTATION] = math.radians(self.broadcast.rotation_walk_dps) ** 2 * dt_s
+        # β as a Gauss–Markov process: its stationary spread kept by this much walk per step.
+        tuning = self.broadcast
+        decay = math.exp(-dt_s / tuning.velocity_bias_tau_s)
+        f[_BIAS, _BIAS] = decay
+        q[_BIAS, _BIAS] = tuning.velocity_bias_std_mps**2 * (1.0 - decay * decay)
         return f, b, q
 
     def update_broadcast_velocity(
@@ -155,11 +195,14 @@ class CooperativeKalman(TargetKalman):
         x = self._kf.x[:, 0]
         delta = float(x[_ROTATION])
         c, s = math.cos(delta), math.sin(delta)
-        w0, w1 = float(x[1]) + uav_velocity_xy[0], float(x[3]) + uav_velocity_xy[1]
+        w0 = float(x[1]) + uav_velocity_xy[0] + float(x[_BIAS[0]])
+        w1 = float(x[3]) + uav_velocity_xy[1] + float(x[_BIAS[1]])
         predicted = np.array([c * w0 + s * w1, -s * w0 + c * w1])
-        h = np.zeros((2, 5))
+        h = np.zeros((2, _DIM))
         h[0, 1], h[0, 3], h[0, _ROTATION] = c, s, -s * w0 + c * w1
         h[1, 1], h[1, 3], h[1, _ROTATION] = -s, c, -c * w0 - s * w1
+        h[0, _BIAS[0]], h[0, _BIAS[1]] = c, s
+        h[1, _BIAS[0]], h[1, _BIAS[1]] = -s, c
         r = np.eye(2) * self.broadcast.velocity_std_mps**2
         innovation = np.asarray(velocity_rover_frame, dtype=float) - predicted
         # filterpy's linear update with z chosen so that z − H·x is the EKF's innovation.
