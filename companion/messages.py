@@ -80,6 +80,12 @@ class Detection:
     half looks larger, which pulls it toward the UAV, more the lower the UAV flies;
     mapped to the ground, the outline's own centroid is the centre. Empty where a
     detector gives none."""
+    clipped: bool = False
+    """The blob runs off the frame's edge: ``outline_px`` is then only the part of the disc's
+    edge inside the frame (an open arc, not a polygon) and ``pixel_xy``/``area_px`` are the
+    visible part's, not the disc's. Low over the pad the forward-tilted camera cuts the
+    disc's near half off (at 1 m up, a centred UAV sees none of it whole); the estimator
+    fits the known disc to the arc on the ground (``clipped_disc``)."""
 
 
 @dataclass(frozen=True, slots=True)

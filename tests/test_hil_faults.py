@@ -139,7 +139,8 @@ async def test_hil_rover_restart_a_lossy_late_radio_and_a_brief_unsafe_rover_sti
     run = HilRun(scenario("paper-6b-straight-2mps", faults, estimator="truth"))
     out = await fly(run)
     (uav,) = out["uavs"]
-    assert out["unsafe"] == 0 and uav["outcome"] == "landed", (uav["outcome"], uav["reason"], out["log_tails"])
+    why = (uav["outcome"], uav["reason"], out["log_tails"])
+    assert out["unsafe"] == 0 and uav["outcome"] == "landed", why
     assert out["rover_daemon_exit_status"] == 0  # the restarted daemon, stopped cleanly
     (relay,) = run._relays
     assert relay.dropped > 0 and relay.forwarded > 0  # the radio really lost datagrams

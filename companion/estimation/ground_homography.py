@@ -212,6 +212,15 @@ def map_to_ground(g: np.ndarray, u_px: float, v_px: float) -> tuple[float, float
     return (g00 * u_px + g01 * v_px + g02) / w, (g10 * u_px + g11 * v_px + g12) / w
 
 
+def map_points_to_ground(g: np.ndarray, points_px: np.ndarray) -> np.ndarray | None:
+    """Eq. 33 for N pinhole pixels at once (N×2 ground offsets); None if any is past the horizon."""
+    mapped = np.hstack([points_px, np.ones((len(points_px), 1))]) @ g.T
+    w = mapped[:, 2]
+    if len(w) == 0 or (np.any(w <= 0.0) if w[0] > 0.0 else np.any(w >= 0.0)):
+        return None
+    return mapped[:, :2] / w[:, None]
+
+
 def outline_centre_on_ground(g: np.ndarray, outline_px: np.ndarray) -> tuple[float, float] | None:
     """The area centroid, on the ground, of an image polygon (N×2 pinhole pixels) under G.
 

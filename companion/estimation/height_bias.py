@@ -68,14 +68,31 @@ class HeightBiasFilter:
         blob's capture. True when the measurement was used.
         """
         tuning = self.tuning
-        self._predict(t_s)
         radius_px = math.sqrt(max(area_px, 0.0) / math.pi)
         if area_ratio <= 0.0 or not tuning.min_radius_px <= radius_px <= tuning.max_radius_px:
+            self._predict(t_s)
+            return False
+        relative_sigma = tuning.area_edge_px / radius_px + tuning.relative_floor
+        return self.update_from_scale(t_s, reported_height_m, math.sqrt(area_ratio), relative_sigma)
+
+    def update_from_scale(
+        self, t_s: float, reported_height_m: float, scale: float, relative_sigma: float
+    ) -> bool:
+        """Fuse one size measurement: the disc looks ``scale`` × its size at the corrected height.
+
+        Lengths on the pad's plane scale with the height, so the height is the
+        corrected one over ``scale``, to ``relative_sigma`` of itself (1 σ). The
+        whole disc's area (``update``) is one way to measure ``scale``; the radius of
+        a cut disc's arc (``clipped_disc``), low over the pad, is another.
+        """
+        tuning = self.tuning
+        self._predict(t_s)
+        if scale <= 0.0:
             return False
         corrected = reported_height_m - self.bias_m
-        from_size = corrected / math.sqrt(area_ratio)
+        from_size = corrected / scale
         measured = reported_height_m - from_size
-        sigma = from_size * (tuning.area_edge_px / radius_px + tuning.relative_floor)
+        sigma = from_size * relative_sigma
         r = sigma * sigma
         innovation = measured - self.bias_m
         s = self.variance_m2 + r

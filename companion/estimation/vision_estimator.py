@@ -44,9 +44,12 @@ from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 
 from companion.estimation.camera_geometry import Attitude, MountedCamera
+from companion.estimation.clipped_disc import ClippedDiscRules, fit_known_circle
+from companion.estimation.clipped_disc import accepts as clipped_disc_accepts
 from companion.estimation.ground_homography import (
     ground_homography,
     ground_jacobian,
+    map_points_to_ground,
     map_to_ground,
     outline_centre_on_ground,
 )
@@ -101,6 +104,7 @@ class VisionEstimatorConfig:
     ``height_smoothing_s`` filters the autopilot's height sample noise
     (``height_bias.SmoothedHeight``; 0 keeps the raw height).
 
+    ``clipped_disc`` says when a disc cut by the frame's edge still gives a fix.
     ``size_gate`` (the pad disc's diameter) picks the pad among red blobs and
     ``height_bias`` measures the autopilot height's bias from the disc's
     apparent size (``target_selection``, ``height_bias``); None turns either off.
@@ -114,6 +118,9 @@ class VisionEstimatorConfig:
     height_smoothing_s: float = 0.5
     size_gate: SizeGate | None = field(default_factory=SizeGate)
     height_bias: HeightBiasTuning | None = field(default_factory=HeightBiasTuning)
+    clipped_disc: ClippedDiscRules | None = field(default_factory=ClippedDiscRules)
+    """Fixes from a disc the frame's edge cuts (``clipped_disc``; needs ``size_gate``'s
+    diameter and a running filter); None refuses every cut blob, as the paper does."""
     measurement_floor_m: float = 0.02
     max_age_s: float = 1.5
     history_s: float = 1.0
@@ -366,6 +373,12 @@ class VisionEstimator:
             return None
         if not self.history.covers(capture_t_s):
             return None  # older than the history: the attitude then is unknown
+        if detection.clipped and (
+            self.config.clipped_disc is None
+            or self.config.size_gate is None
+            or not self.kalman.initialised
+        ):
+            return None  # a cut blob never starts a track
         pose = self.history.at(capture_t_s)
         intrinsics = self.config.camera.intrinsics
         u, v = intrinsics.undistort(*detection.pixel_xy)
@@ -378,6 +391,8 @@ class VisionEstimator:
         floor2 = self.config.measurement_floor_m**2
         pixel_var = self.config.pixel_noise_px**2 + self._timing_pixel_var(capture_t_s)
         cov = pixel_var * (jac @ jac.T) + floor2 * np.eye(2)
+        if detection.clipped:
+            return self._clipped_fix(detection, g, cov, capture_t_s, pose, height)
         ratio = 1.0
         gate = self.config.size_gate
         if gate is not None and detection.area_px > 0.0:
@@ -392,6 +407,32 @@ class VisionEstimator:
         if xy is None:
             xy = map_to_ground(g, u, v)
         return GroundFix(capture_t_s, xy, cov, pose, detection, ratio)
+
+    def _clipped_fix(
+        self,
+        detection: Detection,
+        g: np.ndarray,
+        cov: np.ndarray,
+        capture_t_s: float,
+        pose: VehicleTelemetry,
+        height_m: float,
+    ) -> GroundFix | None:
+        """The disc's centre fitted to the arc of its edge still in the frame (``clipped_disc``)."""
+        rules, gate = self.config.clipped_disc, self.config.size_gate
+        assert rules is not None and gate is not None
+        if height_m < rules.min_height_m:
+            return None
+        arc = np.asarray(detection.outline_px, dtype=float).reshape(-1, 2)
+        ground = map_points_to_ground(g, self.config.camera.intrinsics.undistort_points(arc))
+        if ground is None:
+            return None
+        radius = 0.5 * gate.pad_diameter_m
+        fit = fit_known_circle(ground, radius)
+        if fit is None or not clipped_disc_accepts(fit, radius, rules):
+            return None
+        cov = cov + rules.extra_std_m**2 * np.eye(2)
+        scale = fit.free_radius_m / radius
+        return GroundFix(capture_t_s, fit.centre_xy, cov, pose, detection, scale * scale)
 
     def _timing_pixel_var(self, t_s: float) -> float:
         """Pixel variance from not knowing a frame's capture time better than the jitter."""
@@ -417,6 +458,9 @@ class VisionEstimator:
         fixes = [f for d in detections if (f := self.ground_fix(d, capture_t_s)) is not None]
         if gate is not None:
             fixes = [f for f in fixes if gate.accepts(f.area_ratio)]
+        whole = [f for f in fixes if f.detection is None or not f.detection.clipped]
+        if whole:
+            fixes = whole  # a cut disc only when no whole one is in view
         if not fixes:
             return None
         if len(fixes) == 1:
@@ -487,6 +531,12 @@ class VisionEstimator:
         if self.config.height_bias is None or fix.detection is None:
             return
         reported = fix.telemetry.position_m[2] - self.config.pad_height_m
+        rules = self.config.clipped_disc
+        if fix.detection.clipped and rules is not None:
+            # A cut disc's area is not the disc's, but its arc's radius is the disc's.
+            scale = math.sqrt(fix.area_ratio)
+            self.height_bias.update_from_scale(fix.t_s, reported, scale, rules.radius_relative_std)
+            return
         self.height_bias.update(fix.t_s, reported, fix.area_ratio, fix.detection.area_px)
 
     def _track_heading(self) -> None:

@@ -62,6 +62,11 @@ class DetectorConfig:
     min_ellipse_iou: float = 0.85
     max_runner_up_ratio: float = 0.8
     max_candidates: int = 6
+    clipped_candidates: bool = True
+    """``detect_candidates`` also hands over blobs cut by the frame's edge, marked
+    ``clipped``, with the arc of their edge inside the frame (``detect`` never does)."""
+    clipped_min_area_px: float = 200.0
+    clipped_arc_points: int = 48
 
 
 class Verdict(enum.Enum):
@@ -92,6 +97,14 @@ def outline(contour: np.ndarray) -> tuple[float, ...]:
     """The contour as a short polygon through the boundary pixels (their centres), flat."""
     poly = cv2.approxPolyDP(contour, OUTLINE_TOLERANCE_PX, True).reshape(-1)
     return tuple(float(c) for c in poly)
+
+
+def _contour_centroid(contour: np.ndarray) -> tuple[float, float]:
+    m = cv2.moments(contour)
+    if m["m00"] <= 0.0:
+        x, y, bw, bh = cv2.boundingRect(contour)
+        return x + 0.5 * bw, y + 0.5 * bh
+    return m["m10"] / m["m00"], m["m01"] / m["m00"]
 
 
 class RedTargetDetector:
@@ -153,7 +166,39 @@ class RedTargetDetector:
                 found.append(
                     Detection(frame.t_s, True, blob.centroid_xy, blob.area_px, blob.outline_px)
                 )
+            elif blob.verdict is Verdict.AT_BORDER and self.config.clipped_candidates:
+                arc = self._clipped_arc(contours[i], areas[i], (h, w))
+                if arc is not None:
+                    centroid = _contour_centroid(contours[i])
+                    found.append(Detection(frame.t_s, True, centroid, areas[i], arc, clipped=True))
         return found
+
+    def _clipped_arc(
+        self, contour: np.ndarray, area_px: float, shape: tuple[int, int]
+    ) -> tuple[float, ...] | None:
+        """The blob's edge inside the frame, as at most ``clipped_arc_points`` points, flat.
+
+        The contour's run along the frame's edge is the cut, not the disc's edge;
+        points within a few pixels of it are dropped too, where the morphology
+        rounds the cut's corners.
+        """
+        c = self.config
+        if area_px < c.clipped_min_area_px:
+            return None
+        h, w = shape
+        keep = c.border_margin_px + c.kernel_px + 1
+        points = contour.reshape(-1, 2)
+        inside = (
+            (points[:, 0] >= keep)
+            & (points[:, 1] >= keep)
+            & (points[:, 0] < w - keep)
+            & (points[:, 1] < h - keep)
+        )
+        arc = points[inside]
+        if len(arc) < 8:
+            return None
+        step = max(1, math.ceil(len(arc) / c.clipped_arc_points))
+        return tuple(float(v) for v in arc[::step].reshape(-1))
 
     def detect_with_verdict(self, frame: CameraFrame) -> tuple[Detection, Verdict]:
         image = frame.image_bgr
