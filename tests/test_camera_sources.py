@@ -315,10 +315,11 @@ async def test_folder_images_play_in_natural_name_order_at_rate_hz(tmp_path):
     assert [_gray(f) for f in frames] == [_level(n) for n in range(1, 11)]
     assert [f.seq for f in frames] == list(range(10))
     assert [f.t_s for f in frames] == pytest.approx([i / 20.0 for i in range(10)])
-    # Paced, not a burst: the tenth frame comes 9 periods after the start at the earliest
-    # (a late first read on a loaded machine only shortens the gap after it).
-    assert arrivals[-1] - opened >= 9 * 0.05 - 0.005
-    assert np.diff(arrivals).min() >= 0.04
+    # Paced, not a burst: frame i comes i periods after the start at the earliest. Only that
+    # bound holds on a loaded machine: a late read shortens the gap after it (CI once saw
+    # 36 ms between two frames of a 50 ms schedule, each on time or late).
+    earliest = opened + 0.05 * np.arange(10) - 0.005
+    assert np.all(np.array(arrivals) >= earliest)
     _assert_nothing_left(threads)
 
 
