@@ -85,6 +85,34 @@ def clip_to_rectangle(points: np.ndarray, half_x: float, half_y: float) -> np.nd
     return np.array(poly) if poly else np.empty((0, 2))
 
 
+@dataclass(frozen=True, slots=True)
+class Spot:
+    """An ellipse on a horizontal plane: a centre, its semi-axis ``along_m`` on the unit ``axis``.
+
+    Kept as numbers until the outline is needed: most frames the shadow and the
+    glare fall beside the rover, and ``reach_m`` lets the renderer see that
+    before paying for an outline it would throw away.
+    """
+
+    centre: np.ndarray
+    axis: np.ndarray
+    along_m: float
+    across_m: float
+
+    @property
+    def reach_m(self) -> float:
+        """An upper bound on how far any outline vertex is from the centre in x or y, × √2.
+
+        The renderer culls with (largest |coordinate offset| of the outline) × √2;
+        each offset is at most the semi-major axis, whatever the ellipse's turn.
+        """
+        return max(self.along_m, self.across_m) * math.sqrt(2.0)
+
+    def outline(self) -> np.ndarray:
+        """(N, 2) outline of the ellipse."""
+        return _ellipse(self.centre, self.axis, self.along_m, self.across_m)
+
+
 def _ellipse(centre: np.ndarray, axis: np.ndarray, along_m: float, across_m: float) -> np.ndarray:
     """(N, 2) outline of an ellipse with semi-axis ``along_m`` on the unit ``axis``."""
     angles = np.linspace(0.0, 2.0 * math.pi, _OUTLINE_VERTICES, endpoint=False)
@@ -96,18 +124,28 @@ def _ellipse(centre: np.ndarray, axis: np.ndarray, along_m: float, across_m: flo
     )
 
 
-def uav_shadow_xy(camera_m: np.ndarray, plane_z_m: float, sun: np.ndarray) -> np.ndarray | None:
-    """The UAV's shadow on the horizontal plane z = ``plane_z_m`` (world (N, 2)), or None."""
+_EAST = np.array([1.0, 0.0])
+_EAST.flags.writeable = False
+
+
+def uav_shadow_spot(camera_m: np.ndarray, plane_z_m: float, sun: np.ndarray) -> Spot | None:
+    """The UAV's shadow on the horizontal plane z = ``plane_z_m`` (world), or None."""
     height = float(camera_m[2]) - plane_z_m
     if height <= 0.0 or sun[2] <= 0.0:
         return None
     centre = np.asarray(camera_m[:2], dtype=float) - height / sun[2] * sun[:2]
-    return _ellipse(centre, np.array([1.0, 0.0]), UAV_SHADOW_RADIUS_M, UAV_SHADOW_RADIUS_M)
+    return Spot(centre, _EAST, UAV_SHADOW_RADIUS_M, UAV_SHADOW_RADIUS_M)
 
 
-def glare_xy(
+def uav_shadow_xy(camera_m: np.ndarray, plane_z_m: float, sun: np.ndarray) -> np.ndarray | None:
+    """The UAV's shadow on the horizontal plane z = ``plane_z_m`` (world (N, 2)), or None."""
+    spot = uav_shadow_spot(camera_m, plane_z_m, sun)
+    return None if spot is None else spot.outline()
+
+
+def glare_spot(
     camera_m: np.ndarray, plane_z_m: float, sun: np.ndarray, lobe_deg: float
-) -> np.ndarray | None:
+) -> Spot | None:
     """The sun's specular spot on the plane z = ``plane_z_m`` as the camera sees it, or None.
 
     The mirror point P of a horizontal surface lies toward the sun's
@@ -123,7 +161,15 @@ def glare_xy(
     centre = np.asarray(camera_m[:2], dtype=float) + height * horizontal / sun[2] * azimuth
     d = height / sun[2]
     across = d * math.tan(math.radians(lobe_deg))
-    return _ellipse(centre, azimuth, across / sun[2], across)
+    return Spot(centre, azimuth, across / sun[2], across)
+
+
+def glare_xy(
+    camera_m: np.ndarray, plane_z_m: float, sun: np.ndarray, lobe_deg: float
+) -> np.ndarray | None:
+    """The outline (world (N, 2)) of ``glare_spot``, or None."""
+    spot = glare_spot(camera_m, plane_z_m, sun, lobe_deg)
+    return None if spot is None else spot.outline()
 
 
 class ExposureSteps:

@@ -59,6 +59,20 @@ class LensDistortion:
         out[:, 1] = y * scale * f + self.cy_px
         return out
 
+    def min_scale(self) -> float:
+        """The least factor ``distort`` scales a pixel's distance from the centre by, any radius.
+
+        The polynomial 1 + k1·u + k2·u² on u = r² ∈ [0, MAX_RADIUS²] at its ends
+        and its vertex, and the linear extrapolation beyond, whose factor runs
+        monotonically from the polynomial's at MAX_RADIUS toward its slope.
+        """
+        k1, k2, m2 = self.k1, self.k2, MAX_RADIUS * MAX_RADIUS
+        factors = [1.0, 1.0 + m2 * (k1 + k2 * m2), 1.0 + 3.0 * k1 * m2 + 5.0 * k2 * m2 * m2]
+        if k2 != 0.0 and 0.0 < -k1 / (2.0 * k2) < m2:
+            u = -k1 / (2.0 * k2)
+            factors.append(1.0 + u * (k1 + k2 * u))
+        return min(factors)
+
     def undistort(self, pixels: np.ndarray) -> np.ndarray:
         """Lens pixels (N, 2) → pinhole pixels (OpenCV's iterative inverse of ``distort``)."""
         k = np.array(

@@ -32,9 +32,9 @@ from emulator.camera_effects import (
     FieldCamera,
     apply_blur,
     clip_to_rectangle,
-    glare_xy,
+    glare_spot,
     motion_blur_kernel,
-    uav_shadow_xy,
+    uav_shadow_spot,
 )
 from emulator.camera_lens import densify
 from emulator.camera_model import PinholeCamera
@@ -42,6 +42,7 @@ from emulator.camera_scenery import (
     PHOTO_GROUND_PX_PER_M,
     PHOTO_TILE_SHAPE,
     TEXTURES,
+    TexturedPlane,
     photo_ground_texture,
 )
 from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec
@@ -117,6 +118,36 @@ class _ShadeFill:
 _AnyFill = _Fill | _TextureFill | _ShadeFill
 
 
+@dataclass(frozen=True, slots=True)
+class _Clutter:
+    """A textured plane with what every frame needs of it computed once."""
+
+    outline_w: np.ndarray
+    plane: np.ndarray  # texture pixel [x, y, 1] → world (``TexturedPlane.texture_to_plane``)
+    texture: np.ndarray
+    corners_w: np.ndarray  # the texture's four corners in the world
+    centre_w: tuple[float, float, float]
+    radius_m: float  # of a sphere about ``centre_w`` holding the outline
+
+
+def _clutter(plane: TexturedPlane) -> _Clutter:
+    outline_w = plane.outline_m()
+    to_plane = plane.texture_to_plane()
+    texture = TEXTURES[plane.texture]()
+    th, tw = texture.shape[:2]
+    corners_t = np.array([[0.0, 0.0, 1.0], [tw, 0.0, 1.0], [tw, th, 1.0], [0.0, th, 1.0]])
+    centre = outline_w.mean(axis=0)
+    radius = float(np.linalg.norm(outline_w - centre, axis=1).max())
+    return _Clutter(
+        outline_w,
+        to_plane,
+        texture,
+        corners_t @ to_plane.T,
+        (float(centre[0]), float(centre[1]), float(centre[2])),
+        radius * (1.0 + 1e-9) + 1e-9,
+    )
+
+
 def _fill_points(fill: _AnyFill) -> np.ndarray:
     return fill[0] if isinstance(fill, tuple) else fill.points
 
@@ -142,13 +173,27 @@ def _draw_special(box: np.ndarray, fill: _TextureFill | _ShadeFill, x0: int, y0:
         )
         cv2.copyTo(warped, mask, region)
         return
-    inside = mask.astype(bool)
-    pixels = region[inside].astype(np.float32)
-    if fill.lift < 0.0:
-        pixels *= 1.0 + fill.lift
+    cv2.copyTo(cv2.LUT(region, _shade_table(fill.lift)), mask, region)
+
+
+@functools.lru_cache(maxsize=16)
+def _shade_table(lift: float) -> np.ndarray:
+    """What shading by ``lift`` makes of each grey level, as a 256-entry table for ``cv2.LUT``.
+
+    A shade covers much of the rover's top seen from low down, and gathering its
+    pixels through a boolean index, shading them in float and scattering them back
+    cost 0.6 ms a frame; a lookup through the mask is a tenth of that. The table
+    is the float32 arithmetic the pixels had, applied to every level once, so the
+    frame is the same bit for bit.
+    """
+    levels = np.arange(256, dtype=np.float32)
+    if lift < 0.0:
+        levels *= 1.0 + lift
     else:
-        pixels += (255.0 - pixels) * fill.lift
-    region[inside] = pixels.astype(np.uint8)
+        levels += (255.0 - levels) * lift
+    table = levels.astype(np.uint8)
+    table.flags.writeable = False
+    return table
 
 
 def _fixed(pixels: np.ndarray) -> np.ndarray:
@@ -301,16 +346,17 @@ class CameraRenderer:
         self._rover_points = np.concatenate([np.array(box), pad, disc])
         self._sky_frame = self._visible_pinhole_frame()
         self._exposure_steps: ExposureSteps | None = None
-        self._clutter: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._clutter: list[_Clutter] = []
+        self._view_slopes: tuple[float, float, float, float] | None = None
         self._last_pad_px: tuple[float, np.ndarray] | None = None
         if field is not None:
+            self._sun = field.sun_direction
             rng_field = np.random.default_rng(field.seed_sequence)
             self._exposure_steps = ExposureSteps(
                 field.exposure_step_std, field.exposure_step_rate_hz, rng_field
             )
-            for plane in field.clutter:
-                texture = TEXTURES[plane.texture]()
-                self._clutter.append((plane.outline_m(), plane.texture_to_plane(), texture))
+            self._clutter = [_clutter(plane) for plane in field.clutter]
+            self._view_slopes = self._certainly_unseen_slopes()
         self._distractors = [
             (np.asarray(d.centre_m, dtype=float) + _circle(d.radius_m), d.colour_bgr)
             for d in distractors
@@ -357,8 +403,11 @@ class CameraRenderer:
         sky = self._sky_polygon(R_wc)
         if sky is not None:
             fills.append((_fixed(sky), SKY_BGR, False))
-        for outline_w, plane, texture in self._clutter:
-            self._project_texture(fills, outline_w, plane, texture, cam, R_wc)
+        if self._clutter:
+            rows = R_wc.tolist()
+            for clutter in self._clutter:
+                if not self._out_of_view(clutter, cam, rows):
+                    self._project_texture(fills, clutter, cam, R_wc)
         for points_w, colour in self._distractors:
             self._project(fills, points_w, [(slice(None), colour)], cam, R_wc)
         first_rover_fill = len(fills)
@@ -375,17 +424,56 @@ class CameraRenderer:
         image = self._compose(self._ground_window(cam, yaw), fills, gain, blur)
         return CameraFrame(t_s=t_s, image_bgr=image, seq=seq)
 
+    def _certainly_unseen_slopes(self) -> tuple[float, float, float, float] | None:
+        """Ray slopes x/z, y/z in the camera frame beyond which no lens pixel is in the frame.
+
+        (left, right, top, bottom): a point with x/z below ``left`` has a pinhole
+        pixel left of c_x − c_x / s, s the least the lens ever scales a radius by,
+        so the lens images it left of the frame; and so on. None when the lens can
+        shrink a radius to nothing (no such slope then).
+        """
+        m = self.model
+        scale = 1.0 if self._lens is None else self._lens.min_scale()
+        if scale <= 1e-3:
+            return None
+        scale *= 1.0 - 1e-6  # room for the rounding of the pixels the test stands in for
+        h, w = self._shape
+        f = m.focal_px * scale
+        return (-m.cx_px / f, (w - m.cx_px) / f, -m.cy_px / f, (h - m.cy_px) / f)
+
+    def _out_of_view(self, clutter: _Clutter, cam: np.ndarray, rows: list[list[float]]) -> bool:
+        """Whether the plane's bounding sphere lies wholly where the frame shows nothing.
+
+        Most frames see no clutter, and projecting its outline through the lens only
+        to find it off the frame was a fifth of the field's rendering; this test is
+        a few float operations. It is one-sided: True only when ``_project_texture``
+        would draw nothing either (each outline vertex, clipped or not, is inside the
+        sphere, so beyond the same slope), so frames are unchanged.
+        """
+        slopes = self._view_slopes
+        if slopes is None:
+            return False
+        dx = clutter.centre_w[0] - float(cam[0])
+        dy = clutter.centre_w[1] - float(cam[1])
+        dz = clutter.centre_w[2] - float(cam[2])
+        x = dx * rows[0][0] + dy * rows[1][0] + dz * rows[2][0]
+        y = dx * rows[0][1] + dy * rows[1][1] + dz * rows[2][1]
+        z = dx * rows[0][2] + dy * rows[1][2] + dz * rows[2][2]
+        r = clutter.radius_m + 1e-6
+        left, right, top, bottom = slopes
+        # The signed distance of the centre from the plane through the camera with slope k.
+        return (
+            x - left * z < -r * math.sqrt(1.0 + left * left)
+            or x - right * z > r * math.sqrt(1.0 + right * right)
+            or y - top * z < -r * math.sqrt(1.0 + top * top)
+            or y - bottom * z > r * math.sqrt(1.0 + bottom * bottom)
+        )
+
     def _project_texture(
-        self,
-        fills: list[_AnyFill],
-        outline_w: np.ndarray,
-        plane: np.ndarray,
-        texture: np.ndarray,
-        cam: np.ndarray,
-        R_wc: np.ndarray,
+        self, fills: list[_AnyFill], clutter: _Clutter, cam: np.ndarray, R_wc: np.ndarray
     ) -> None:
         """A textured world plane: its outline (clipped to the near plane) and its homography."""
-        outline_c = (outline_w - cam) @ R_wc
+        outline_c = (clutter.outline_w - cam) @ R_wc
         if outline_c[:, 2].max() < _NEAR_M:
             return
         if outline_c[:, 2].min() < _NEAR_M:
@@ -399,17 +487,18 @@ class CameraRenderer:
             return  # wholly outside the frame: no warp, no fill
         # Texture → frame: the homography through the texture's four corners as the lens
         # images them (exact for the pinhole, the lens's bend spread evenly over the object).
+        texture = clutter.texture
         th, tw = texture.shape[:2]
-        corners_t = np.array([[0.0, 0.0, 1.0], [tw, 0.0, 1.0], [tw, th, 1.0], [0.0, th, 1.0]])
-        corners_c = (corners_t @ plane.T - cam) @ R_wc
+        corners_t = np.array([[0.0, 0.0], [tw, 0.0], [tw, th], [0.0, th]], np.float32)
+        corners_c = (clutter.corners_w - cam) @ R_wc
         if corners_c[:, 2].min() >= _NEAR_M:
             homography = cv2.getPerspectiveTransform(
-                corners_t[:, :2].astype(np.float32), self._pixels(corners_c).astype(np.float32)
+                corners_t, self._pixels(corners_c).astype(np.float32)
             )
         else:
             m = self.model
             k = np.array([[m.focal_px, 0.0, m.cx_px], [0.0, m.focal_px, m.cy_px], [0, 0, 1.0]])
-            shifted = plane.copy()
+            shifted = clutter.plane.copy()
             shifted[:, 2] -= cam
             homography = k @ R_wc.T @ shifted
         fills.append(_TextureFill(_fixed(outline_px), texture, homography))
@@ -420,18 +509,24 @@ class CameraRenderer:
         """The UAV's shadow and the sun's glare where they fall on the rover's top."""
         field = self.field
         assert field is not None
-        sun = field.sun_direction
+        sun = self._sun
         pad_z = rover.position_m[2]
         c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
         rx, ry = rover.position_m[0], rover.position_m[1]
         half_l, half_w = self._half_body
         reach = math.hypot(half_l, half_w)
-        for outline, lift in (
-            (uav_shadow_xy(cam, pad_z, sun), -field.shadow_depth),
-            (glare_xy(cam, pad_z, sun, field.glare_lobe_deg), GLARE_STRENGTH),
+        for spot, lift in (
+            (uav_shadow_spot(cam, pad_z, sun), -field.shadow_depth),
+            (glare_spot(cam, pad_z, sun, field.glare_lobe_deg), GLARE_STRENGTH),
         ):
-            if outline is None or lift == 0.0:
+            if spot is None or lift == 0.0:
                 continue
+            # Far beside the rover by its centre and reach, with room for the outline's
+            # rounding: the test below would cull it too, so its outline is not built.
+            far = math.hypot(float(spot.centre[0]) - rx, float(spot.centre[1]) - ry)
+            if far > (reach + spot.reach_m) * (1.0 + 1e-9) + 1e-6:
+                continue
+            outline = spot.outline()
             centre = outline.mean(axis=0)
             radius = float(np.abs(outline - centre).max()) * math.sqrt(2.0)
             if math.hypot(centre[0] - rx, centre[1] - ry) > reach + radius:

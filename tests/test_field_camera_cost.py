@@ -1,0 +1,90 @@
+"""The field camera's shortcuts (issue 14: the field at most 1.5× the ideal's cost) change no pixel.
+
+Each shortcut is held to the computation it stands in for, on frames where
+it matters: the clutter's view test to projecting every plane, the shading
+table to shading in float, the lens's least scale to the lens itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from emulator.camera_lens import MAX_RADIUS, LensDistortion
+from emulator.camera_model import PinholeCamera
+from emulator.camera_renderer import CameraRenderer, _Clutter, _shade_table
+from emulator.realism import FIELD
+from emulator.realism.camera_field import field_camera
+from emulator.rover_motion import RoverMotion
+from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec, StraightPath
+
+CAMERA = CameraSpec()
+ROVER = RoverSpec(path=StraightPath(), speed_mps=2.0)
+
+
+class _NoViewTest(CameraRenderer):
+    """Projects every clutter plane, as the renderer did before its view test."""
+
+    def _out_of_view(self, clutter: _Clutter, cam: np.ndarray, rows: list[list[float]]) -> bool:
+        return False
+
+
+class _CountingViewTest(CameraRenderer):
+    culled = 0
+
+    def _out_of_view(self, clutter: _Clutter, cam: np.ndarray, rows: list[list[float]]) -> bool:
+        out = super()._out_of_view(clutter, cam, rows)
+        type(self).culled += out
+        return out
+
+
+def test_culling_clutter_out_of_view_leaves_every_frame_as_it_was():
+    """400 poses about the clutter, near and far, tilted and turned, some planes behind the
+    camera or cut by its near plane: the frames are the same with the view test as without."""
+    motion = RoverMotion(ROVER)
+    field = field_camera(FIELD, CAMERA, motion, seed=4, index=0, max_time_s=120.0)
+    fast = _CountingViewTest(
+        CAMERA, DisturbanceSpec(), ROVER, np.random.default_rng(1), field=field
+    )
+    slow = _NoViewTest(CAMERA, DisturbanceSpec(), ROVER, np.random.default_rng(1), field=field)
+    rng = np.random.default_rng(11)
+    drawn = 0
+    for i in range(400):
+        target = field.clutter[i % len(field.clutter)].centre_m
+        uav = np.asarray(target) + rng.uniform([-25, -25, -1], [25, 25, 25])
+        uav[2] = max(uav[2], 0.3)
+        attitude = rng.uniform([-0.6, -0.6, -math.pi], [0.6, 0.6, math.pi])
+        rover = motion.state_at(float(rng.uniform(0.0, 40.0)))
+        a = fast.render(i / 30.0, uav, *attitude, rover)
+        b = slow.render(i / 30.0, uav, *attitude, rover)
+        assert a is not None and b is not None
+        assert np.array_equal(a.image_bgr, b.image_bgr), f"pose {i}"
+        drawn += bool(np.any(a.image_bgr[..., 2] > 150))
+    assert _CountingViewTest.culled > 300  # the test did cull, and still some clutter was drawn
+    assert drawn > 20
+
+
+@pytest.mark.parametrize("lift", [-0.5, -0.35, 0.85, 0.2])
+def test_the_shading_table_is_the_float_shading_of_every_level(lift):
+    levels = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    pixels = levels.astype(np.float32)
+    if lift < 0.0:
+        pixels *= 1.0 + lift
+    else:
+        pixels += (255.0 - pixels) * lift
+    assert np.array_equal(_shade_table(lift)[levels], pixels.astype(np.uint8))
+
+
+@pytest.mark.parametrize(
+    "k1, k2", [(FIELD.lens_k1, FIELD.lens_k2), (-0.2, 0.0), (0.1, 0.02), (-0.3, 0.1), (0.0, 0.0)]
+)
+def test_the_lens_never_scales_a_radius_below_its_least_scale(k1, k2):
+    model = PinholeCamera.from_spec(CAMERA)
+    lens = LensDistortion(k1, k2, model.focal_px, model.cx_px, model.cy_px)
+    r = np.concatenate([np.linspace(1e-3, MAX_RADIUS, 4000), np.geomspace(MAX_RADIUS, 1e6, 500)])
+    pixels = np.stack([model.cx_px + r * model.focal_px, np.full_like(r, model.cy_px)], axis=1)
+    scale = (lens.distort(pixels)[:, 0] - model.cx_px) / (r * model.focal_px)
+    assert scale.min() >= lens.min_scale() - 1e-12
+    assert scale.min() <= lens.min_scale() + 1e-3  # and it is the least, not just a bound
