@@ -2,16 +2,20 @@
 
 Each shortcut is held to the computation it stands in for, on frames where
 it matters: the clutter's view test to projecting every plane, the shading
-table to shading in float, the lens's least scale to the lens itself.
+table to shading in float, the lens's least scale to the lens itself, and the
+detector's one box per red patch to the paper's detector on the whole frame.
 """
 
 from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
+from companion.messages import CameraFrame
+from companion.sensing.red_target_detector import RedTargetDetector
 from emulator.camera_lens import MAX_RADIUS, LensDistortion
 from emulator.camera_model import PinholeCamera
 from emulator.camera_renderer import CameraRenderer, _Clutter, _shade_table
@@ -88,3 +92,50 @@ def test_the_lens_never_scales_a_radius_below_its_least_scale(k1, k2):
     scale = (lens.distort(pixels)[:, 0] - model.cx_px) / (r * model.focal_px)
     assert scale.min() >= lens.min_scale() - 1e-12
     assert scale.min() <= lens.min_scale() + 1e-3  # and it is the least, not just a bound
+
+
+class _WholeFrameDetector(RedTargetDetector):
+    """The paper's detector on the whole frame: the reference the red boxes must equal."""
+
+    def _red_regions(self, image: np.ndarray) -> list[tuple[int, int, int, int]]:
+        return [(0, 0, image.shape[1], image.shape[0])]
+
+
+def test_one_box_per_red_patch_finds_what_the_whole_frame_does_among_clutter():
+    """Field frames of an approach past the car, the sign and the roof (the pad and clutter in
+    separate boxes, clutter cut by the frame's edge, boxes merged): every blob the detector
+    hands the estimator, and its verdict on the largest, as on the whole frame."""
+    motion = RoverMotion(ROVER)
+    field = field_camera(FIELD, CAMERA, motion, seed=4, index=0, max_time_s=120.0)
+    renderer = CameraRenderer(
+        CAMERA, DisturbanceSpec(), ROVER, np.random.default_rng(3), field=field
+    )
+    fast, whole = RedTargetDetector(), _WholeFrameDetector()
+    rng = np.random.default_rng(5)
+    several = 0
+    for i in range(240):
+        t = i / 6.0
+        rover = motion.state_at(t)
+        behind = rng.uniform(-14.0, 2.0)
+        uav = np.asarray(rover.position_m) + np.array([behind, rng.uniform(-6, 6), 0.0])
+        uav[2] = rng.uniform(2.0, 16.0)
+        attitude = rng.uniform([-0.3, -0.3, -0.4], [0.3, 0.3, 0.4])
+        frame = renderer.render(t, uav, *attitude, rover)
+        assert frame is not None
+        assert fast.detect_candidates(frame) == whole.detect_candidates(frame), f"frame {i}"
+        several += len(fast._red_regions(frame.image_bgr)) > 1
+        assert fast.detect_with_verdict(frame) == whole.detect_with_verdict(frame), f"frame {i}"
+    assert several > 40
+
+
+def test_blobs_of_equal_area_in_separate_boxes_come_in_the_whole_frames_order():
+    """Ties in area are broken by the contours' order: the same across boxes as in one frame."""
+    fast, whole = RedTargetDetector(), _WholeFrameDetector()
+    rng = np.random.default_rng(2)
+    for i in range(200):
+        image = np.full((480, 640, 3), (60, 110, 80), np.uint8)
+        for _ in range(int(rng.integers(2, 9))):
+            centre = (int(rng.integers(10, 630)), int(rng.integers(10, 470)))
+            cv2.circle(image, centre, 6, (40, 35, 195), cv2.FILLED)
+        frame = CameraFrame(0.0, image, i)
+        assert fast.detect_candidates(frame) == whole.detect_candidates(frame), f"image {i}"

@@ -313,8 +313,8 @@ def test_minimum_area_is_configurable():
 class _WholeFrameDetector(RedTargetDetector):
     """The paper's detector on the whole frame: the reference the region search must equal."""
 
-    def _red_region(self, image):
-        return 0, 0, image.shape[1], image.shape[0]
+    def _red_regions(self, image):
+        return [(0, 0, image.shape[1], image.shape[0])]
 
 
 def test_searching_only_the_red_region_gives_the_whole_frame_result():

@@ -7,14 +7,16 @@ combined, the largest contour, its centroid. Choices made here:
   agree (HSV hue in one of red's two bands with enough saturation and value,
   and a high Cr). Grass, soil, grey pad and dark rover fail both; a false
   centroid costs more than a lost frame, which the estimator bridges.
-- Because of the AND, nothing matters outside the bounding box of the Cr
-  mask, so every full-resolution step runs on that region alone. The box is
-  found on every third row (a third of the work, converted in place through
-  a strided view, no resampling copy): a red blob that survives the
-  opening contains the 3×3 kernel's vertical bar, three rows of red, so one
-  of them is sampled, within a pixel of every blob pixel's column; the box
-  (grown by the kernel, the sampling gap and a margin) holds the blob whole.
-  The result is the same as on the whole frame; it is only faster.
+- Because of the AND, nothing matters outside the Cr mask's patches, so
+  every full-resolution step runs on a box round each patch alone (boxes
+  that overlap merged: red clutter far from the pad does not stretch one box
+  over the ground between them). The patches are found on every third row
+  (a third of the work, converted in place through a strided view, no
+  resampling copy): a red blob that survives the opening contains the 3×3
+  kernel's vertical bar, three rows of red, so one of them is sampled,
+  within a pixel of every blob pixel's column; the box (grown by the
+  kernel, the sampling gap and a margin) holds the blob whole. The result is
+  the same as on the whole frame; it is only faster.
 - The largest blob is the target (paper), but it is reported only if it
   passes the rejection rules of ``DetectorConfig``: big enough, not touching
   the image border (a clipped disc has a biased centroid), shaped like a disc
@@ -36,6 +38,25 @@ import numpy as np
 from companion.messages import CameraFrame, Detection
 
 _ROW_STEP = 3  # the red box's search samples every third row (see the module docstring)
+_MAX_REGIONS = 24  # more red patches than this are searched in one box
+
+
+def _disjoint(boxes: list[tuple[int, int, int, int]]) -> list[tuple[int, int, int, int]]:
+    """Half-open (x0, y0, x1, y1) boxes with every overlapping pair merged, until none overlap."""
+    merged = True
+    while merged and len(boxes) > 1:
+        merged = False
+        out: list[tuple[int, int, int, int]] = []
+        for b in boxes:
+            for i, a in enumerate(out):
+                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
+                    out[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                    merged = True
+                    break
+            else:
+                out.append(b)
+        boxes = out
+    return boxes
 
 
 @dataclass(frozen=True)
@@ -178,11 +199,23 @@ class RedTargetDetector:
         )
 
     def _contours(self, image: np.ndarray) -> list[np.ndarray]:
-        """The outer contours of the red mask (HSV AND YCrCb, opened and closed), frame coords."""
+        """The outer contours of the red mask (HSV AND YCrCb, opened and closed), frame coords.
+
+        Listed in the whole frame's order (``cv2.findContours``: by each contour's
+        first, topmost-then-leftmost, point, the last found first), which breaks
+        ties in area the same way wherever the regions are.
+        """
         self._buffers(image.shape[:2])
-        region = self._red_region(image)
-        if region is None:
-            return []
+        regions = self._red_regions(image)
+        if len(regions) == 1:
+            return self._region_contours(image, regions[0])
+        contours = [c for region in regions for c in self._region_contours(image, region)]
+        contours.sort(key=lambda c: (int(c[0, 0, 1]), int(c[0, 0, 0])), reverse=True)
+        return contours
+
+    def _region_contours(
+        self, image: np.ndarray, region: tuple[int, int, int, int]
+    ) -> list[np.ndarray]:
         x0, y0, x1, y1 = region
         roi = (slice(y0, y1), slice(x0, x1))
         ycrcb = cv2.cvtColor(image[roi], cv2.COLOR_BGR2YCrCb, dst=self._ycrcb[roi])
@@ -200,8 +233,19 @@ class RedTargetDetector:
         )
         return list(contours)
 
-    def _red_region(self, image: np.ndarray) -> tuple[int, int, int, int] | None:
-        """(x0, y0, x1, y1) holding every pixel that can end up in the mask, or None if none can."""
+    def _red_regions(self, image: np.ndarray) -> list[tuple[int, int, int, int]]:
+        """Disjoint (x0, y0, x1, y1) boxes holding every pixel that can end up in the mask.
+
+        One box per red patch on the sampled rows (grown as the module docstring
+        says), boxes that overlap merged: red clutter far from the pad no longer
+        stretches one box over the ground between them (the field's frames had
+        2.5× the ideal's red area to search). The mask is exact inside each box:
+        a mask pixel is at least three pixels inside the box of the patch whose
+        sampled row it comes from, and a box's edges meet no red the opening
+        keeps (a run of red three rows tall holds a sampled row, so its own box
+        would overlap and be merged). A blob crossing two boxes would make them
+        overlap, so each blob lies whole in one.
+        """
         h, w = image.shape[:2]
         # Every third row: a view with three times the row step, which OpenCV reads in place.
         cv2.cvtColor(image[:: self._row_step], cv2.COLOR_BGR2YCrCb, dst=self._rows_ycrcb)
@@ -209,9 +253,16 @@ class RedTargetDetector:
         cv2.threshold(
             self._rows_cr, self._cr_threshold, 255, cv2.THRESH_BINARY, dst=self._rows_mask
         )
-        x, y, bw, bh = cv2.boundingRect(self._rows_mask)
-        if bw == 0:
-            return None
+        patches, _ = cv2.findContours(self._rows_mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        if not patches:
+            return []
+        if len(patches) > _MAX_REGIONS:  # speckle: one box round all of it (also exact)
+            return [self._grown(cv2.boundingRect(self._rows_mask), h, w)]
+        return _disjoint([self._grown(cv2.boundingRect(p), h, w) for p in patches])
+
+    def _grown(self, rect: tuple[int, int, int, int], h: int, w: int) -> tuple[int, int, int, int]:
+        """A bounding rectangle on the sampled rows → the frame box its mask pixels lie in."""
+        x, y, bw, bh = rect
         step, pad = self._row_step, self._pad_px
         x0, y0 = max(x - pad, 0), max(step * y - pad - (step - 1), 0)
         x1, y1 = min(x + bw + pad, w), min(step * (y + bh - 1) + 1 + pad + (step - 1), h)
