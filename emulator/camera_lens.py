@@ -12,6 +12,7 @@ one a companion calls with its own calibration.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -58,6 +59,25 @@ class LensDistortion:
         out[:, 0] = x * scale * f + self.cx_px
         out[:, 1] = y * scale * f + self.cy_px
         return out
+
+    def distort_xy(self, u_px: float, v_px: float) -> tuple[float, float]:
+        """``distort`` of one pixel in Python floats, the same operations in the same order.
+
+        The renderer's outlines are mostly four points, for which numpy's per-call
+        cost was most of a frame's lens work; the result is the same to the bit.
+        """
+        f = self.focal_px
+        x = (u_px - self.cx_px) / f
+        y = (v_px - self.cy_px) / f
+        r2 = x * x + y * y
+        scale = 1.0 + r2 * (self.k1 + self.k2 * r2)
+        if r2 > MAX_RADIUS * MAX_RADIUS:
+            r = math.sqrt(r2)
+            m, k1, k2 = MAX_RADIUS, self.k1, self.k2
+            at_max = m * (1.0 + k1 * m * m + k2 * m**4)
+            slope = 1.0 + 3.0 * k1 * m * m + 5.0 * k2 * m**4
+            scale = (at_max + slope * (r - m)) / r
+        return x * scale * f + self.cx_px, y * scale * f + self.cy_px
 
     def min_scale(self) -> float:
         """The least factor ``distort`` scales a pixel's distance from the centre by, any radius.

@@ -94,6 +94,7 @@ class RoverBody:
 
 
 _Fill = tuple[np.ndarray, BGR, bool]  # fixed-point pixel vertices, colour, convex
+_SCALAR_POINTS = 16  # up to this many points are projected in Python floats (``_pixels``)
 _PAD_EDGE_PIECES = 6  # a distorting lens bends the pad's edges: each drawn as six segments
 _SKY_EDGE_PIECES = 8
 
@@ -755,7 +756,21 @@ class CameraRenderer:
                 fills.append(_fill(self._pixels(clipped), colour, convex, shift))
 
     def _pixels(self, points_c: np.ndarray) -> np.ndarray:
+        """Camera-frame points (N, 3), in front of the camera, → the pixels the lens puts them at.
+
+        A few points (an outline of four, the pad's centre) go through Python floats:
+        the same operations as the arrays', so the same pixels, without numpy's cost
+        per call, which the field's lens and clutter paid some 130 times a simulated second.
+        """
         m = self.model
+        if 0 < len(points_c) <= _SCALAR_POINTS:
+            f, cx, cy, lens = m.focal_px, m.cx_px, m.cy_px, self._lens
+            out = []
+            for x, y, z in points_c.tolist():
+                k = f / z
+                u, v = x * k + cx, y * k + cy
+                out.append((u, v) if lens is None else lens.distort_xy(u, v))
+            return np.array(out)
         pixels = points_c[:, :2] * (m.focal_px / points_c[:, 2:3])
         pixels += (m.cx_px, m.cy_px)
         return pixels if self._lens is None else self._lens.distort(pixels)

@@ -16,6 +16,7 @@ import pytest
 
 from companion.messages import CameraFrame
 from companion.sensing.red_target_detector import RedTargetDetector
+from emulator.camera_effects import MAX_BLUR_PX, MIN_BLUR_PX, FieldCamera, motion_blur_kernel
 from emulator.camera_lens import MAX_RADIUS, LensDistortion
 from emulator.camera_model import PinholeCamera
 from emulator.camera_renderer import CameraRenderer, _Clutter, _shade_table
@@ -139,3 +140,60 @@ def test_blobs_of_equal_area_in_separate_boxes_come_in_the_whole_frames_order():
             cv2.circle(image, centre, 6, (40, 35, 195), cv2.FILLED)
         frame = CameraFrame(0.0, image, i)
         assert fast.detect_candidates(frame) == whole.detect_candidates(frame), f"image {i}"
+
+
+def test_a_few_points_through_python_floats_land_on_the_arrays_pixels():
+    """The renderer's scalar projection and lens (up to ``_SCALAR_POINTS``) against numpy's,
+    in the frame and far outside it (past the lens's ``MAX_RADIUS``), to the bit."""
+    model = PinholeCamera.from_spec(CAMERA)
+    lens = LensDistortion(FIELD.lens_k1, FIELD.lens_k2, model.focal_px, model.cx_px, model.cy_px)
+    rng = np.random.default_rng(9)
+    pixels = rng.uniform(-3000.0, 3000.0, (2000, 2))
+    scalar = np.array([lens.distort_xy(u, v) for u, v in pixels.tolist()])
+    assert np.array_equal(scalar, lens.distort(pixels))
+    for field in (None, FieldCamera(lens=lens)):
+        renderer = CameraRenderer(
+            CAMERA, DisturbanceSpec(), ROVER, np.random.default_rng(0), field=field
+        )
+        for n in (1, 4, 9, 16):
+            points = rng.uniform([-30, -30, 0.05], [30, 30, 40], (n, 3))
+            array = points[:, :2] * (model.focal_px / points[:, 2:3]) + (model.cx_px, model.cy_px)
+            if field is not None:
+                array = lens.distort(array)
+            assert np.array_equal(renderer._pixels(points), array)
+
+
+def _loop_blur_kernel(blur_px: np.ndarray) -> np.ndarray | None:
+    """The motion-blur kernel as it was built, one sample at a time."""
+    length = math.hypot(float(blur_px[0]), float(blur_px[1]))
+    if not length >= MIN_BLUR_PX:
+        return None
+    if length > MAX_BLUR_PX:
+        blur_px = blur_px * (MAX_BLUR_PX / length)
+        length = MAX_BLUR_PX
+    half = math.ceil(length / 2.0)
+    size = 2 * half + 1
+    kernel = np.zeros((size, size), np.float32)
+    for s in np.linspace(-0.5, 0.5, max(2, math.ceil(length * 4))):
+        x = half + s * float(blur_px[0])
+        y = half + s * float(blur_px[1])
+        x0, y0 = math.floor(x), math.floor(y)
+        fx, fy = x - x0, y - y0
+        for dx, dy, w in (
+            (0, 0, (1 - fx) * (1 - fy)),
+            (1, 0, fx * (1 - fy)),
+            (0, 1, (1 - fx) * fy),
+            (1, 1, fx * fy),
+        ):
+            if 0 <= x0 + dx < size and 0 <= y0 + dy < size:
+                kernel[y0 + dy, x0 + dx] += w
+    return kernel / kernel.sum()
+
+
+def test_the_motion_blur_kernel_is_the_sample_loops_to_the_bit():
+    rng = np.random.default_rng(4)
+    for i in range(3000):
+        smear = rng.normal(0.0, float(rng.choice([0.5, 2.0, 8.0, 50.0])), 2)
+        want, got = _loop_blur_kernel(smear), motion_blur_kernel(smear)
+        assert (want is None) == (got is None), f"smear {i}"
+        assert want is None or np.array_equal(want, got), f"smear {i}"
