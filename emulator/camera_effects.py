@@ -229,7 +229,27 @@ def motion_blur_kernel(blur_px: np.ndarray) -> np.ndarray | None:
     return kernel / kernel.sum()
 
 
+_DIRECT_FILTER_MAX = 11
+"""OpenCV filters 8-bit images with kernels up to 11 × 11 directly, tap by tap, and larger
+ones (from 130 coefficients) through the DFT, which the trimmed kernel must not change."""
+
+
 def apply_blur(region: np.ndarray, kernel: np.ndarray | None) -> None:
-    """Smear ``region`` (a view, changed in place) with ``kernel``."""
-    if kernel is not None and region.size:
-        cv2.filter2D(region, -1, kernel, dst=region, borderType=cv2.BORDER_REPLICATE)
+    """Smear ``region`` (a view, changed in place) with ``kernel``.
+
+    A line kernel is mostly zero rows and columns (a horizontal smear of 5 px
+    is a 5 × 5 kernel of two rows); up to ``_DIRECT_FILTER_MAX`` it is cut to
+    its non-zero part, anchored where its centre was: OpenCV sums the same
+    taps in the same order over the same replicated border, so the pixels are
+    the same, and the rows it need not walk were a quarter of the blur's cost.
+    """
+    if kernel is None or not region.size:
+        return
+    anchor = (-1, -1)
+    if kernel.shape[0] <= _DIRECT_FILTER_MAX:
+        rows = np.flatnonzero(kernel.any(axis=1))
+        cols = np.flatnonzero(kernel.any(axis=0))
+        half = kernel.shape[0] // 2
+        anchor = (half - int(cols[0]), half - int(rows[0]))
+        kernel = np.ascontiguousarray(kernel[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1])
+    cv2.filter2D(region, -1, kernel, dst=region, anchor=anchor, borderType=cv2.BORDER_REPLICATE)

@@ -16,7 +16,13 @@ import pytest
 
 from companion.messages import CameraFrame
 from companion.sensing.red_target_detector import RedTargetDetector
-from emulator.camera_effects import MAX_BLUR_PX, MIN_BLUR_PX, FieldCamera, motion_blur_kernel
+from emulator.camera_effects import (
+    MAX_BLUR_PX,
+    MIN_BLUR_PX,
+    FieldCamera,
+    apply_blur,
+    motion_blur_kernel,
+)
 from emulator.camera_lens import MAX_RADIUS, LensDistortion
 from emulator.camera_model import PinholeCamera
 from emulator.camera_renderer import CameraRenderer, _Clutter, _shade_table
@@ -197,3 +203,21 @@ def test_the_motion_blur_kernel_is_the_sample_loops_to_the_bit():
         want, got = _loop_blur_kernel(smear), motion_blur_kernel(smear)
         assert (want is None) == (got is None), f"smear {i}"
         assert want is None or np.array_equal(want, got), f"smear {i}"
+
+
+def test_the_blur_through_its_trimmed_kernel_gives_the_full_kernels_pixels():
+    """Smears of every length and direction over regions of every shape, textured and flat,
+    the border replicated: the same pixels as the full square kernel gives."""
+    rng = np.random.default_rng(6)
+    for i in range(1500):
+        kernel = motion_blur_kernel(rng.normal(0.0, float(rng.choice([1.0, 3.0, 8.0, 30.0])), 2))
+        if kernel is None:
+            continue
+        shape = (int(rng.integers(1, 90)), int(rng.integers(1, 90)), 3)
+        image = rng.integers(0, 256, shape, dtype=np.uint8)
+        if i % 2:
+            image = cv2.GaussianBlur(image, (0, 0), 2.0)
+        want = cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REPLICATE)
+        got = image.copy()
+        apply_blur(got[:, :], kernel)
+        assert np.array_equal(got, want), f"smear {i}, kernel {kernel.shape}"

@@ -253,11 +253,18 @@ class RedTargetDetector:
         cv2.threshold(
             self._rows_cr, self._cr_threshold, 255, cv2.THRESH_BINARY, dst=self._rows_mask
         )
-        patches, _ = cv2.findContours(self._rows_mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        if not patches:
+        rows = self._rows_mask
+        x, y, bw, bh = everything = cv2.boundingRect(rows)
+        if bw == 0:
             return []
-        if len(patches) > _MAX_REGIONS:  # speckle: one box round all of it (also exact)
-            return [self._grown(cv2.boundingRect(self._rows_mask), h, w)]
+        # The patches, traced within their bounding box and a ring of zeros round it.
+        cx0, cy0 = max(x - 1, 0), max(y - 1, 0)
+        crop = rows[cy0 : y + bh + 1, cx0 : x + bw + 1]
+        patches, _ = cv2.findContours(
+            crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(cx0, cy0)
+        )
+        if len(patches) == 1 or len(patches) > _MAX_REGIONS:  # > : speckle, one box (exact too)
+            return [self._grown(everything, h, w)]
         return _disjoint([self._grown(cv2.boundingRect(p), h, w) for p in patches])
 
     def _grown(self, rect: tuple[int, int, int, int], h: int, w: int) -> tuple[int, int, int, int]:
