@@ -14,6 +14,8 @@ import cv2
 import numpy as np
 import pytest
 
+from companion.estimation.camera_geometry import CameraIntrinsics
+from companion.estimation.target_selection import undistort_detection, undistortion_area_scale
 from companion.messages import CameraFrame
 from companion.sensing.red_target_detector import RedTargetDetector
 from emulator.camera_effects import (
@@ -221,3 +223,21 @@ def test_the_blur_through_its_trimmed_kernel_gives_the_full_kernels_pixels():
         got = image.copy()
         apply_blur(got[:, :], kernel)
         assert np.array_equal(got, want), f"smear {i}, kernel {kernel.shape}"
+
+
+def test_a_blob_undistorted_in_one_call_is_what_the_separate_calls_give():
+    intrinsics = CameraIntrinsics(
+        focal_px=326.4, principal_px=(322.9, 236.1), k1=FIELD.lens_k1, k2=FIELD.lens_k2
+    )
+    rng = np.random.default_rng(8)
+    for i in range(300):
+        centroid = (float(rng.uniform(0, 640)), float(rng.uniform(0, 480)))
+        outline = rng.uniform(0, 640, (int(rng.integers(4, 30)), 2)) if i % 3 else None
+        sized = bool(i % 2)
+        (u, v), scale, undistorted = undistort_detection(intrinsics, centroid, outline, sized)
+        assert (u, v) == intrinsics.undistort(*centroid)
+        assert scale == (undistortion_area_scale(intrinsics, *centroid) if sized else 1.0)
+        if outline is None:
+            assert undistorted is None
+        else:
+            assert np.array_equal(undistorted, intrinsics.undistort_points(outline))

@@ -66,6 +66,35 @@ def undistortion_area_scale(intrinsics: CameraIntrinsics, u_px: float, v_px: flo
     return abs((u1 - u0) * (v2 - v0) - (u2 - u0) * (v1 - v0))
 
 
+def undistort_detection(
+    intrinsics: CameraIntrinsics,
+    pixel_xy: tuple[float, float],
+    outline_px: np.ndarray | None,
+    with_area_scale: bool,
+) -> tuple[tuple[float, float], float, np.ndarray | None]:
+    """A blob's centroid and outline undistorted, and the lens's area scale at the centroid.
+
+    What ``intrinsics.undistort`` of the centroid, ``undistortion_area_scale``
+    and ``undistort_points`` of the outline give, in one OpenCV call: it
+    iterates each point on its own, so together they come out the same to the
+    bit, and the field's estimator paid for five calls a blob.
+    """
+    if not intrinsics.distorted:
+        return pixel_xy, 1.0, outline_px
+    u, v = pixel_xy
+    points = [[u, v], [u + 1.0, v], [u, v + 1.0]] if with_area_scale else [[u, v]]
+    if outline_px is not None:
+        points.extend(outline_px.tolist())
+    out = intrinsics.undistort_points(np.array(points, dtype=np.float64))
+    (u0, v0), rest = out[0].tolist(), out[1:]
+    scale = 1.0
+    if with_area_scale:
+        (u1, v1), (u2, v2) = rest[:2].tolist()
+        scale = abs((u1 - u0) * (v2 - v0) - (u2 - u0) * (v1 - v0))
+        rest = rest[2:]
+    return (u0, v0), scale, None if outline_px is None else rest
+
+
 def ground_area_m2(area_px: float, jacobian_m_per_px: np.ndarray, lens_scale: float) -> float:
     """The ground area a blob of ``area_px`` (lens pixels) covers on the pad's plane."""
     (a, b), (c, d) = jacobian_m_per_px.tolist()

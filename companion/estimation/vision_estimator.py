@@ -61,7 +61,7 @@ from companion.estimation.target_selection import (
     SizeGate,
     ground_area_m2,
     log_size_error,
-    undistortion_area_scale,
+    undistort_detection,
 )
 from companion.messages import CameraFrame, Detection, RoverState, TargetEstimate, VehicleTelemetry
 
@@ -368,7 +368,12 @@ class VisionEstimator:
             return None  # older than the history: the attitude then is unknown
         pose = self.history.at(capture_t_s)
         intrinsics = self.config.camera.intrinsics
-        u, v = intrinsics.undistort(*detection.pixel_xy)
+        gate = self.config.size_gate
+        sized = gate is not None and detection.area_px > 0.0
+        vertices = None
+        if detection.outline_px:
+            vertices = np.asarray(detection.outline_px, dtype=float).reshape(-1, 2)
+        (u, v), lens, outline = undistort_detection(intrinsics, detection.pixel_xy, vertices, sized)
         height = self._height_above_pad(pose.position_m[2])
         attitude = Attitude(pose.roll_rad, pose.pitch_rad, pose.yaw_rad)
         g = ground_homography(height, attitude, self.config.camera, (u, v))
@@ -379,15 +384,11 @@ class VisionEstimator:
         pixel_var = self.config.pixel_noise_px**2 + self._timing_pixel_var(capture_t_s)
         cov = pixel_var * (jac @ jac.T) + floor2 * np.eye(2)
         ratio = 1.0
-        gate = self.config.size_gate
-        if gate is not None and detection.area_px > 0.0:
-            lens = undistortion_area_scale(intrinsics, *detection.pixel_xy)
+        if gate is not None and sized:
             disc_px = gate.disc_area_px(detection.area_px)
             ratio = ground_area_m2(disc_px, jac, lens) / gate.pad_area_m2
         xy = None
-        if detection.outline_px:
-            vertices = np.asarray(detection.outline_px, dtype=float).reshape(-1, 2)
-            outline = intrinsics.undistort_points(vertices)
+        if outline is not None:
             xy = outline_centre_on_ground(g, outline)
         if xy is None:
             xy = map_to_ground(g, u, v)
