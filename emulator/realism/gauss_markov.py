@@ -23,6 +23,7 @@ class GaussMarkov:
         self._rng = rng
         self.value = rng.standard_normal(dims) * sigma if sigma > 0.0 else np.zeros(dims)
         self._t_s: float | None = None
+        self._step: tuple[float, float, float] = (0.0, 1.0, 0.0)  # (Δt, decay, kick)
 
     def at(self, t_s: float) -> np.ndarray:
         """The process at ``t_s`` (times never go back; an earlier time returns the last value)."""
@@ -33,9 +34,18 @@ class GaussMarkov:
             return self.value
         dt = t_s - self._t_s
         if dt > 0.0:
-            decay = math.exp(-dt / self.tau_s)
-            kick = self.sigma * math.sqrt(1.0 - decay * decay)
-            self.value = self.value * decay + kick * self._rng.standard_normal(len(self.value))
+            # Called at fixed steps some 350 times a simulated second in the field: the
+            # decay and kick of the last step are reused when the step repeats.
+            last_dt, decay, kick = self._step
+            if dt != last_dt:
+                decay = math.exp(-dt / self.tau_s)
+                kick = self.sigma * math.sqrt(1.0 - decay * decay)
+                self._step = (dt, decay, kick)
+            noise = self._rng.standard_normal(len(self.value))
+            noise *= kick
+            value = self.value * decay  # a new array: a caller may hold the last one
+            value += noise
+            self.value = value
             self._t_s = t_s
         return self.value
 
