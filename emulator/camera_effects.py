@@ -65,7 +65,13 @@ class FieldCamera:
 
 
 def clip_to_rectangle(points: np.ndarray, half_x: float, half_y: float) -> np.ndarray:
-    """A convex 2-D polygon (N, 2) cut to |x| ≤ half_x, |y| ≤ half_y (Sutherland–Hodgman)."""
+    """A convex 2-D polygon (N, 2) cut to |x| ≤ half_x, |y| ≤ half_y (Sutherland–Hodgman).
+
+    A polygon wholly inside (the UAV's shadow on the rover's top, mostly) is
+    returned as the cut would return it, without the cut's Python loop.
+    """
+    if bool((np.abs(points[:, 0]) <= half_x).all() and (np.abs(points[:, 1]) <= half_y).all()):
+        return np.array(points, dtype=float)
     poly = [tuple(p) for p in points.tolist()]
     for axis, limit in ((0, half_x), (0, -half_x), (1, half_y), (1, -half_y)):
         if not poly:
@@ -115,13 +121,12 @@ class Spot:
 
 def _ellipse(centre: np.ndarray, axis: np.ndarray, along_m: float, across_m: float) -> np.ndarray:
     """(N, 2) outline of an ellipse with semi-axis ``along_m`` on the unit ``axis``."""
-    angles = np.linspace(0.0, 2.0 * math.pi, _OUTLINE_VERTICES, endpoint=False)
     normal = np.array([-axis[1], axis[0]])
-    return (
-        centre
-        + np.outer(along_m * np.cos(angles), axis)
-        + np.outer(across_m * np.sin(angles), normal)
-    )
+    return centre + np.outer(along_m * _COS, axis) + np.outer(across_m * _SIN, normal)
+
+
+_ANGLES = np.linspace(0.0, 2.0 * math.pi, _OUTLINE_VERTICES, endpoint=False)
+_COS, _SIN = np.cos(_ANGLES), np.sin(_ANGLES)
 
 
 _EAST = np.array([1.0, 0.0])

@@ -23,6 +23,7 @@ from emulator.camera_effects import (
     MIN_BLUR_PX,
     FieldCamera,
     apply_blur,
+    clip_to_rectangle,
     motion_blur_kernel,
 )
 from emulator.camera_lens import MAX_RADIUS, LensDistortion
@@ -241,3 +242,14 @@ def test_a_blob_undistorted_in_one_call_is_what_the_separate_calls_give():
             assert undistorted is None
         else:
             assert np.array_equal(undistorted, intrinsics.undistort_points(outline))
+
+
+def test_a_polygon_inside_the_rectangle_is_returned_as_the_cut_returns_it():
+    rng = np.random.default_rng(3)
+    for i in range(500):
+        points = rng.uniform(-0.6, 0.6, (int(rng.integers(3, 30)), 2)) * rng.uniform(0.2, 1.5)
+        fast = clip_to_rectangle(points, 0.7, 0.5)
+        poly = [tuple(p) for p in points.tolist()]
+        if (np.abs(points[:, 0]) <= 0.7).all() and (np.abs(points[:, 1]) <= 0.5).all():
+            assert np.array_equal(fast, np.array(poly)), f"polygon {i}"
+        assert len(fast) >= 3 or not fast.size
