@@ -19,6 +19,7 @@ piece of geometry or image work kept cheap enough for 30 Hz in fast mode
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -175,6 +176,26 @@ def glare_xy(
     """The outline (world (N, 2)) of ``glare_spot``, or None."""
     spot = glare_spot(camera_m, plane_z_m, sun, lobe_deg)
     return None if spot is None else spot.outline()
+
+
+@functools.lru_cache(maxsize=16)
+def shade_table(lift: float) -> np.ndarray:
+    """What shading by ``lift`` makes of each grey level, as a 256-entry table for ``cv2.LUT``.
+
+    A shade covers much of the rover's top seen from low down, and gathering its
+    pixels through a boolean index, shading them in float and scattering them back
+    cost 0.6 ms a frame; a lookup through the mask is a tenth of that. The table
+    is the float32 arithmetic the pixels had, applied to every level once, so the
+    frame is the same bit for bit.
+    """
+    levels = np.arange(256, dtype=np.float32)
+    if lift < 0.0:
+        levels *= 1.0 + lift
+    else:
+        levels += (255.0 - levels) * lift
+    table = levels.astype(np.uint8)
+    table.flags.writeable = False
+    return table
 
 
 class ExposureSteps:

@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from companion.messages import CameraFrame, RoverState, Vec3
+from emulator.camera_clutter import ClutterPlane, clutter_plane, out_of_view, unseen_slopes
 from emulator.camera_effects import (
     GLARE_STRENGTH,
     ExposureSteps,
@@ -34,6 +35,7 @@ from emulator.camera_effects import (
     clip_to_rectangle,
     glare_spot,
     motion_blur_kernel,
+    shade_table,
     uav_shadow_spot,
 )
 from emulator.camera_lens import densify
@@ -41,8 +43,6 @@ from emulator.camera_model import PinholeCamera
 from emulator.camera_scenery import (
     PHOTO_GROUND_PX_PER_M,
     PHOTO_TILE_SHAPE,
-    TEXTURES,
-    TexturedPlane,
     photo_ground_texture,
 )
 from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec
@@ -119,36 +119,6 @@ class _ShadeFill:
 _AnyFill = _Fill | _TextureFill | _ShadeFill
 
 
-@dataclass(frozen=True, slots=True)
-class _Clutter:
-    """A textured plane with what every frame needs of it computed once."""
-
-    outline_w: np.ndarray
-    plane: np.ndarray  # texture pixel [x, y, 1] → world (``TexturedPlane.texture_to_plane``)
-    texture: np.ndarray
-    corners_w: np.ndarray  # the texture's four corners in the world
-    centre_w: tuple[float, float, float]
-    radius_m: float  # of a sphere about ``centre_w`` holding the outline
-
-
-def _clutter(plane: TexturedPlane) -> _Clutter:
-    outline_w = plane.outline_m()
-    to_plane = plane.texture_to_plane()
-    texture = TEXTURES[plane.texture]()
-    th, tw = texture.shape[:2]
-    corners_t = np.array([[0.0, 0.0, 1.0], [tw, 0.0, 1.0], [tw, th, 1.0], [0.0, th, 1.0]])
-    centre = outline_w.mean(axis=0)
-    radius = float(np.linalg.norm(outline_w - centre, axis=1).max())
-    return _Clutter(
-        outline_w,
-        to_plane,
-        texture,
-        corners_t @ to_plane.T,
-        (float(centre[0]), float(centre[1]), float(centre[2])),
-        radius * (1.0 + 1e-9) + 1e-9,
-    )
-
-
 def _fill_points(fill: _AnyFill) -> np.ndarray:
     return fill[0] if isinstance(fill, tuple) else fill.points
 
@@ -174,27 +144,7 @@ def _draw_special(box: np.ndarray, fill: _TextureFill | _ShadeFill, x0: int, y0:
         )
         cv2.copyTo(warped, mask, region)
         return
-    cv2.copyTo(cv2.LUT(region, _shade_table(fill.lift)), mask, region)
-
-
-@functools.lru_cache(maxsize=16)
-def _shade_table(lift: float) -> np.ndarray:
-    """What shading by ``lift`` makes of each grey level, as a 256-entry table for ``cv2.LUT``.
-
-    A shade covers much of the rover's top seen from low down, and gathering its
-    pixels through a boolean index, shading them in float and scattering them back
-    cost 0.6 ms a frame; a lookup through the mask is a tenth of that. The table
-    is the float32 arithmetic the pixels had, applied to every level once, so the
-    frame is the same bit for bit.
-    """
-    levels = np.arange(256, dtype=np.float32)
-    if lift < 0.0:
-        levels *= 1.0 + lift
-    else:
-        levels += (255.0 - levels) * lift
-    table = levels.astype(np.uint8)
-    table.flags.writeable = False
-    return table
+    cv2.copyTo(cv2.LUT(region, shade_table(fill.lift)), mask, region)
 
 
 def _fixed(pixels: np.ndarray) -> np.ndarray:
@@ -347,7 +297,7 @@ class CameraRenderer:
         self._rover_points = np.concatenate([np.array(box), pad, disc])
         self._sky_frame = self._visible_pinhole_frame()
         self._exposure_steps: ExposureSteps | None = None
-        self._clutter: list[_Clutter] = []
+        self._clutter: list[ClutterPlane] = []
         self._view_slopes: tuple[float, float, float, float] | None = None
         self._last_pad_px: tuple[float, np.ndarray] | None = None
         if field is not None:
@@ -356,8 +306,8 @@ class CameraRenderer:
             self._exposure_steps = ExposureSteps(
                 field.exposure_step_std, field.exposure_step_rate_hz, rng_field
             )
-            self._clutter = [_clutter(plane) for plane in field.clutter]
-            self._view_slopes = self._certainly_unseen_slopes()
+            self._clutter = [clutter_plane(plane) for plane in field.clutter]
+            self._view_slopes = unseen_slopes(self.model, self._lens, self._shape)
         self._distractors = [
             (np.asarray(d.centre_m, dtype=float) + _circle(d.radius_m), d.colour_bgr)
             for d in distractors
@@ -425,53 +375,12 @@ class CameraRenderer:
         image = self._compose(self._ground_window(cam, yaw), fills, gain, blur)
         return CameraFrame(t_s=t_s, image_bgr=image, seq=seq)
 
-    def _certainly_unseen_slopes(self) -> tuple[float, float, float, float] | None:
-        """Ray slopes x/z, y/z in the camera frame beyond which no lens pixel is in the frame.
-
-        (left, right, top, bottom): a point with x/z below ``left`` has a pinhole
-        pixel left of c_x − c_x / s, s the least the lens ever scales a radius by,
-        so the lens images it left of the frame; and so on. None when the lens can
-        shrink a radius to nothing (no such slope then).
-        """
-        m = self.model
-        scale = 1.0 if self._lens is None else self._lens.min_scale()
-        if scale <= 1e-3:
-            return None
-        scale *= 1.0 - 1e-6  # room for the rounding of the pixels the test stands in for
-        h, w = self._shape
-        f = m.focal_px * scale
-        return (-m.cx_px / f, (w - m.cx_px) / f, -m.cy_px / f, (h - m.cy_px) / f)
-
-    def _out_of_view(self, clutter: _Clutter, cam: np.ndarray, rows: list[list[float]]) -> bool:
-        """Whether the plane's bounding sphere lies wholly where the frame shows nothing.
-
-        Most frames see no clutter, and projecting its outline through the lens only
-        to find it off the frame was a fifth of the field's rendering; this test is
-        a few float operations. It is one-sided: True only when ``_project_texture``
-        would draw nothing either (each outline vertex, clipped or not, is inside the
-        sphere, so beyond the same slope), so frames are unchanged.
-        """
-        slopes = self._view_slopes
-        if slopes is None:
-            return False
-        dx = clutter.centre_w[0] - float(cam[0])
-        dy = clutter.centre_w[1] - float(cam[1])
-        dz = clutter.centre_w[2] - float(cam[2])
-        x = dx * rows[0][0] + dy * rows[1][0] + dz * rows[2][0]
-        y = dx * rows[0][1] + dy * rows[1][1] + dz * rows[2][1]
-        z = dx * rows[0][2] + dy * rows[1][2] + dz * rows[2][2]
-        r = clutter.radius_m + 1e-6
-        left, right, top, bottom = slopes
-        # The signed distance of the centre from the plane through the camera with slope k.
-        return (
-            x - left * z < -r * math.sqrt(1.0 + left * left)
-            or x - right * z > r * math.sqrt(1.0 + right * right)
-            or y - top * z < -r * math.sqrt(1.0 + top * top)
-            or y - bottom * z > r * math.sqrt(1.0 + bottom * bottom)
-        )
+    def _out_of_view(self, clutter: ClutterPlane, cam: np.ndarray, rows: list[list[float]]) -> bool:
+        """Whether the plane certainly shows nowhere in the frame (``out_of_view``)."""
+        return out_of_view(clutter, self._view_slopes, cam, rows)
 
     def _project_texture(
-        self, fills: list[_AnyFill], clutter: _Clutter, cam: np.ndarray, R_wc: np.ndarray
+        self, fills: list[_AnyFill], clutter: ClutterPlane, cam: np.ndarray, R_wc: np.ndarray
     ) -> None:
         """A textured world plane: its outline (clipped to the near plane) and its homography."""
         outline_c = (clutter.outline_w - cam) @ R_wc

@@ -18,6 +18,7 @@ from companion.estimation.camera_geometry import CameraIntrinsics
 from companion.estimation.target_selection import undistort_detection, undistortion_area_scale
 from companion.messages import CameraFrame
 from companion.sensing.red_target_detector import RedTargetDetector
+from emulator.camera_clutter import ClutterPlane
 from emulator.camera_effects import (
     MAX_BLUR_PX,
     MIN_BLUR_PX,
@@ -25,10 +26,11 @@ from emulator.camera_effects import (
     apply_blur,
     clip_to_rectangle,
     motion_blur_kernel,
+    shade_table,
 )
 from emulator.camera_lens import MAX_RADIUS, LensDistortion
 from emulator.camera_model import PinholeCamera
-from emulator.camera_renderer import CameraRenderer, _Clutter, _shade_table
+from emulator.camera_renderer import CameraRenderer
 from emulator.realism import FIELD
 from emulator.realism.camera_field import field_camera
 from emulator.rover_motion import RoverMotion
@@ -41,14 +43,14 @@ ROVER = RoverSpec(path=StraightPath(), speed_mps=2.0)
 class _NoViewTest(CameraRenderer):
     """Projects every clutter plane, as the renderer did before its view test."""
 
-    def _out_of_view(self, clutter: _Clutter, cam: np.ndarray, rows: list[list[float]]) -> bool:
+    def _out_of_view(self, clutter: ClutterPlane, cam: np.ndarray, rows: list[list[float]]) -> bool:
         return False
 
 
 class _CountingViewTest(CameraRenderer):
     culled = 0
 
-    def _out_of_view(self, clutter: _Clutter, cam: np.ndarray, rows: list[list[float]]) -> bool:
+    def _out_of_view(self, clutter: ClutterPlane, cam: np.ndarray, rows: list[list[float]]) -> bool:
         out = super()._out_of_view(clutter, cam, rows)
         type(self).culled += out
         return out
@@ -88,7 +90,7 @@ def test_the_shading_table_is_the_float_shading_of_every_level(lift):
         pixels *= 1.0 + lift
     else:
         pixels += (255.0 - pixels) * lift
-    assert np.array_equal(_shade_table(lift)[levels], pixels.astype(np.uint8))
+    assert np.array_equal(shade_table(lift)[levels], pixels.astype(np.uint8))
 
 
 @pytest.mark.parametrize(
