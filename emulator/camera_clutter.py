@@ -21,6 +21,7 @@ from emulator.camera_model import PinholeCamera
 from emulator.camera_scenery import TEXTURES, TexturedPlane
 
 Slopes = tuple[float, float, float, float]
+_MARGIN_M = 1e-6  # past a plane by at least this: the pixels' rounding cannot bring it back
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,9 +94,23 @@ def out_of_view(
     r = clutter.radius_m + 1e-6
     left, right, top, bottom = slopes
     # The signed distance of the centre from the plane through the camera with slope k.
-    return (
+    if (
         x - left * z < -r * math.sqrt(1.0 + left * left)
         or x - right * z > r * math.sqrt(1.0 + right * right)
         or y - top * z < -r * math.sqrt(1.0 + top * top)
         or y - bottom * z > r * math.sqrt(1.0 + bottom * bottom)
-    )
+    ):
+        return True
+    # The sphere of a 6 m roof reaches far past its outline: its vertices, all beyond one
+    # plane (so is the outline clipped to the near plane, inside their convex hull).
+    beyond = [True, True, True, True]
+    for vx, vy, vz in clutter.outline_w.tolist():
+        dx, dy, dz = vx - float(cam[0]), vy - float(cam[1]), vz - float(cam[2])
+        x = dx * rows[0][0] + dy * rows[1][0] + dz * rows[2][0]
+        y = dx * rows[0][1] + dy * rows[1][1] + dz * rows[2][1]
+        z = dx * rows[0][2] + dy * rows[1][2] + dz * rows[2][2]
+        beyond[0] &= x - left * z < -_MARGIN_M
+        beyond[1] &= x - right * z > _MARGIN_M
+        beyond[2] &= y - top * z < -_MARGIN_M
+        beyond[3] &= y - bottom * z > _MARGIN_M
+    return any(beyond)
