@@ -26,22 +26,23 @@ import cv2
 import numpy as np
 
 from companion.messages import CameraFrame, RoverState, Vec3
+from emulator.camera_clutter import ClutterPlane, clutter_plane, out_of_view, unseen_slopes
 from emulator.camera_effects import (
     GLARE_STRENGTH,
     ExposureSteps,
     FieldCamera,
     apply_blur,
     clip_to_rectangle,
-    glare_xy,
+    glare_spot,
     motion_blur_kernel,
-    uav_shadow_xy,
+    shade_table,
+    uav_shadow_spot,
 )
 from emulator.camera_lens import densify
 from emulator.camera_model import PinholeCamera
 from emulator.camera_scenery import (
     PHOTO_GROUND_PX_PER_M,
     PHOTO_TILE_SHAPE,
-    TEXTURES,
     photo_ground_texture,
 )
 from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec
@@ -93,6 +94,7 @@ class RoverBody:
 
 
 _Fill = tuple[np.ndarray, BGR, bool]  # fixed-point pixel vertices, colour, convex
+_SCALAR_POINTS = 16  # up to this many points are projected in Python floats (``_pixels``)
 _PAD_EDGE_PIECES = 6  # a distorting lens bends the pad's edges: each drawn as six segments
 _SKY_EDGE_PIECES = 8
 
@@ -142,13 +144,7 @@ def _draw_special(box: np.ndarray, fill: _TextureFill | _ShadeFill, x0: int, y0:
         )
         cv2.copyTo(warped, mask, region)
         return
-    inside = mask.astype(bool)
-    pixels = region[inside].astype(np.float32)
-    if fill.lift < 0.0:
-        pixels *= 1.0 + fill.lift
-    else:
-        pixels += (255.0 - pixels) * fill.lift
-    region[inside] = pixels.astype(np.uint8)
+    cv2.copyTo(cv2.LUT(region, shade_table(fill.lift)), mask, region)
 
 
 def _fixed(pixels: np.ndarray) -> np.ndarray:
@@ -301,16 +297,17 @@ class CameraRenderer:
         self._rover_points = np.concatenate([np.array(box), pad, disc])
         self._sky_frame = self._visible_pinhole_frame()
         self._exposure_steps: ExposureSteps | None = None
-        self._clutter: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._clutter: list[ClutterPlane] = []
+        self._view_slopes: tuple[float, float, float, float] | None = None
         self._last_pad_px: tuple[float, np.ndarray] | None = None
         if field is not None:
+            self._sun = field.sun_direction
             rng_field = np.random.default_rng(field.seed_sequence)
             self._exposure_steps = ExposureSteps(
                 field.exposure_step_std, field.exposure_step_rate_hz, rng_field
             )
-            for plane in field.clutter:
-                texture = TEXTURES[plane.texture]()
-                self._clutter.append((plane.outline_m(), plane.texture_to_plane(), texture))
+            self._clutter = [clutter_plane(plane) for plane in field.clutter]
+            self._view_slopes = unseen_slopes(self.model, self._lens, self._shape)
         self._distractors = [
             (np.asarray(d.centre_m, dtype=float) + _circle(d.radius_m), d.colour_bgr)
             for d in distractors
@@ -357,8 +354,11 @@ class CameraRenderer:
         sky = self._sky_polygon(R_wc)
         if sky is not None:
             fills.append((_fixed(sky), SKY_BGR, False))
-        for outline_w, plane, texture in self._clutter:
-            self._project_texture(fills, outline_w, plane, texture, cam, R_wc)
+        if self._clutter:
+            rows = R_wc.tolist()
+            for clutter in self._clutter:
+                if not self._out_of_view(clutter, cam, rows):
+                    self._project_texture(fills, clutter, cam, R_wc)
         for points_w, colour in self._distractors:
             self._project(fills, points_w, [(slice(None), colour)], cam, R_wc)
         first_rover_fill = len(fills)
@@ -375,17 +375,15 @@ class CameraRenderer:
         image = self._compose(self._ground_window(cam, yaw), fills, gain, blur)
         return CameraFrame(t_s=t_s, image_bgr=image, seq=seq)
 
+    def _out_of_view(self, clutter: ClutterPlane, cam: np.ndarray, rows: list[list[float]]) -> bool:
+        """Whether the plane certainly shows nowhere in the frame (``out_of_view``)."""
+        return out_of_view(clutter, self._view_slopes, cam, rows)
+
     def _project_texture(
-        self,
-        fills: list[_AnyFill],
-        outline_w: np.ndarray,
-        plane: np.ndarray,
-        texture: np.ndarray,
-        cam: np.ndarray,
-        R_wc: np.ndarray,
+        self, fills: list[_AnyFill], clutter: ClutterPlane, cam: np.ndarray, R_wc: np.ndarray
     ) -> None:
         """A textured world plane: its outline (clipped to the near plane) and its homography."""
-        outline_c = (outline_w - cam) @ R_wc
+        outline_c = (clutter.outline_w - cam) @ R_wc
         if outline_c[:, 2].max() < _NEAR_M:
             return
         if outline_c[:, 2].min() < _NEAR_M:
@@ -399,17 +397,18 @@ class CameraRenderer:
             return  # wholly outside the frame: no warp, no fill
         # Texture → frame: the homography through the texture's four corners as the lens
         # images them (exact for the pinhole, the lens's bend spread evenly over the object).
+        texture = clutter.texture
         th, tw = texture.shape[:2]
-        corners_t = np.array([[0.0, 0.0, 1.0], [tw, 0.0, 1.0], [tw, th, 1.0], [0.0, th, 1.0]])
-        corners_c = (corners_t @ plane.T - cam) @ R_wc
+        corners_t = np.array([[0.0, 0.0], [tw, 0.0], [tw, th], [0.0, th]], np.float32)
+        corners_c = (clutter.corners_w - cam) @ R_wc
         if corners_c[:, 2].min() >= _NEAR_M:
             homography = cv2.getPerspectiveTransform(
-                corners_t[:, :2].astype(np.float32), self._pixels(corners_c).astype(np.float32)
+                corners_t, self._pixels(corners_c).astype(np.float32)
             )
         else:
             m = self.model
             k = np.array([[m.focal_px, 0.0, m.cx_px], [0.0, m.focal_px, m.cy_px], [0, 0, 1.0]])
-            shifted = plane.copy()
+            shifted = clutter.plane.copy()
             shifted[:, 2] -= cam
             homography = k @ R_wc.T @ shifted
         fills.append(_TextureFill(_fixed(outline_px), texture, homography))
@@ -420,18 +419,24 @@ class CameraRenderer:
         """The UAV's shadow and the sun's glare where they fall on the rover's top."""
         field = self.field
         assert field is not None
-        sun = field.sun_direction
+        sun = self._sun
         pad_z = rover.position_m[2]
         c, s = math.cos(rover.heading_rad), math.sin(rover.heading_rad)
         rx, ry = rover.position_m[0], rover.position_m[1]
         half_l, half_w = self._half_body
         reach = math.hypot(half_l, half_w)
-        for outline, lift in (
-            (uav_shadow_xy(cam, pad_z, sun), -field.shadow_depth),
-            (glare_xy(cam, pad_z, sun, field.glare_lobe_deg), GLARE_STRENGTH),
+        for spot, lift in (
+            (uav_shadow_spot(cam, pad_z, sun), -field.shadow_depth),
+            (glare_spot(cam, pad_z, sun, field.glare_lobe_deg), GLARE_STRENGTH),
         ):
-            if outline is None or lift == 0.0:
+            if spot is None or lift == 0.0:
                 continue
+            # Far beside the rover by its centre and reach, with room for the outline's
+            # rounding: the test below would cull it too, so its outline is not built.
+            far = math.hypot(float(spot.centre[0]) - rx, float(spot.centre[1]) - ry)
+            if far > (reach + spot.reach_m) * (1.0 + 1e-9) + 1e-6:
+                continue
+            outline = spot.outline()
             centre = outline.mean(axis=0)
             radius = float(np.abs(outline - centre).max()) * math.sqrt(2.0)
             if math.hypot(centre[0] - rx, centre[1] - ry) > reach + radius:
@@ -660,7 +665,21 @@ class CameraRenderer:
                 fills.append(_fill(self._pixels(clipped), colour, convex, shift))
 
     def _pixels(self, points_c: np.ndarray) -> np.ndarray:
+        """Camera-frame points (N, 3), in front of the camera, → the pixels the lens puts them at.
+
+        A few points (an outline of four, the pad's centre) go through Python floats:
+        the same operations as the arrays', so the same pixels, without numpy's cost
+        per call, which the field's lens and clutter paid some 130 times a simulated second.
+        """
         m = self.model
+        if 0 < len(points_c) <= _SCALAR_POINTS:
+            f, cx, cy, lens = m.focal_px, m.cx_px, m.cy_px, self._lens
+            out = []
+            for x, y, z in points_c.tolist():
+                k = f / z
+                u, v = x * k + cx, y * k + cy
+                out.append((u, v) if lens is None else lens.distort_xy(u, v))
+            return np.array(out)
         pixels = points_c[:, :2] * (m.focal_px / points_c[:, 2:3])
         pixels += (m.cx_px, m.cy_px)
         return pixels if self._lens is None else self._lens.distort(pixels)
