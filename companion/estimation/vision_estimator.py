@@ -397,7 +397,7 @@ class VisionEstimator:
         pixel_var = self.config.pixel_noise_px**2 + self._timing_pixel_var(capture_t_s)
         cov = pixel_var * (jac @ jac.T) + floor2 * np.eye(2)
         if detection.clipped:
-            return self._clipped_fix(detection, g, cov, capture_t_s, pose, height)
+            return self._clipped_fix(detection, outline, g, cov, capture_t_s, pose, height)
         ratio = 1.0
         if gate is not None and sized:
             disc_px = gate.disc_area_px(detection.area_px)
@@ -412,6 +412,7 @@ class VisionEstimator:
     def _clipped_fix(
         self,
         detection: Detection,
+        arc_px: np.ndarray | None,
         g: np.ndarray,
         cov: np.ndarray,
         capture_t_s: float,
@@ -421,10 +422,9 @@ class VisionEstimator:
         """The disc's centre fitted to the arc of its edge still in the frame (``clipped_disc``)."""
         rules, gate = self.config.clipped_disc, self.config.size_gate
         assert rules is not None and gate is not None
-        if height_m < rules.min_height_m:
+        if height_m < rules.min_height_m or arc_px is None:
             return None
-        arc = np.asarray(detection.outline_px, dtype=float).reshape(-1, 2)
-        ground = map_points_to_ground(g, self.config.camera.intrinsics.undistort_points(arc))
+        ground = map_points_to_ground(g, arc_px)  # the arc, undistorted (pinhole pixels)
         if ground is None:
             return None
         radius = 0.5 * gate.pad_diameter_m
