@@ -20,6 +20,12 @@ class DescentLimits:
     speed_per_height_per_s: float = 0.35
     max_descent_mps: float = 2.0
     max_climb_mps: float = 1.5
+    max_lead_m: float = 0.15
+    """How far the reference may run ahead of the UAV downward. Without a bound, a UAV
+    held up (floating in ground effect, a gust from below) let the reference sink on
+    at the touchdown speed; the z error grew and, once free, the UAV met the pad at
+    0.5 m/s and more (field profile, Fig. 9b and 10b). Bounded, it arrives at the
+    touchdown speed the profile asks for."""
 
 
 class VerticalReference:
@@ -47,6 +53,11 @@ class VerticalReference:
             lim.touchdown_speed_mps + lim.speed_per_height_per_s * max(0.0, self.height_m),
         )
         step = max(-descent * dt, min(lim.max_climb_mps * dt, target_m - self.height_m))
+        floor = current_m - lim.max_lead_m
+        if self.height_m + step < floor:
+            # Held where the UAV can follow: no lower than max_lead_m below it, and still
+            # sinking at most the profile's rate (never a climb the UAV did not ask for).
+            step = max(step, min(0.0, floor - self.height_m))
         self.height_m += step
         self.rate_mps = step / dt if dt > 0.0 else 0.0
         return self.height_m, self.rate_mps
