@@ -114,6 +114,15 @@ class LandingPipeline:
         automaton_config = config.automaton
         if (config.goal_m is not None) != automaton_config.has_goal:
             automaton_config = replace(automaton_config, has_goal=config.goal_m is not None)
+        # The landing window is judged on the descent this controller flies, and on the
+        # height it waits out a corner at: one source for each.
+        descent, close = config.controller.descent, config.controller.close_track
+        automaton_config = replace(
+            automaton_config,
+            window_touchdown_mps=descent.touchdown_speed_mps,
+            window_speed_per_height_per_s=descent.speed_per_height_per_s,
+            window_hold_height_m=close.min_height_m,
+        )
         self.automaton = LandingAutomaton(config.uav_id, automaton_config)
         self.controller = SdreLandingController(config.controller, config.station)
         self.intercept = InterceptProfile(

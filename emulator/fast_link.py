@@ -28,6 +28,11 @@ daemon's emergency brake: its flag says unsafe whatever the policy thinks.
 ``ROVER_RESTART_DOWNTIME_S`` — systemd's RestartSec plus start-up — and its
 successor carries on from the state the daemon persisted
 (``RoverCoordinator.snapshot``), as the real one does from its state file.
+
+``route_window`` is the rover's knowledge of its own route (policy "route"): the
+landing window at a time, asked once per broadcast cycle, from the truth of the
+rover's progress along its path — a rover knows where it is on its own route
+far better than the broadcast's GNSS noise says (odometry, the planned path).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ import dataclasses
 import itertools
 import os
 import secrets
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -56,7 +62,7 @@ from rover_link.coordinator_state import CoordinatorState
 from rover_link.key_files import signing_key
 from rover_link.landing_policy import SafetyThresholds
 from rover_link.link_security import ROVER_ID, LinkKeys, SecureLink, SignatureCache
-from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
+from rover_link.messages import LandingFlag, LandingWindow, RoverState, UavPhase, UavStatus
 from rover_link.transports.base import Frame
 from rover_link.transports.secoc_can import (
     MAC_BYTES,
@@ -172,8 +178,10 @@ class FastRoverLink:
         rate_hz: float = 10.0,
         faults: FaultSpec | None = None,
         seed: int = 0,
+        route_window: Callable[[float], LandingWindow] | None = None,
     ) -> None:
         self.faults = faults or FaultSpec()
+        self.route_window = route_window
         self.period_s = 1.0 / rate_hz
         self._next_broadcast_s = 0.0
         self._broadcasts = 0
@@ -273,7 +281,8 @@ class FastRoverLink:
                 message = self._rover_assembler.feed(released, now)
                 if isinstance(message, UavStatus):
                     self.coordinator.on_status(message, now)
-        self.coordinator.on_rover_state(rover, now)
+        window = None if self.route_window is None else self.route_window(now)
+        self.coordinator.on_rover_state(rover, now, window)
         flag = self.coordinator.tick(now)
         if self.faults.rover_unsafe(now):
             flag = dataclasses.replace(flag, safe=False)  # the rover's emergency brake

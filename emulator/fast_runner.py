@@ -40,7 +40,8 @@ from emulator.scenario import LandingPolicySpec, Scenario
 from emulator.touchdown import detect_contact
 from emulator.wind import WindField
 from rover_link.landing_policy import SafetyThresholds
-from rover_link.messages import UavPhase
+from rover_link.landing_window import StraightBounds, landing_window
+from rover_link.messages import LandingWindow, UavPhase
 
 __all__ = [
     "CAMERA_ESTIMATORS",
@@ -96,7 +97,27 @@ def safety_thresholds(landing: LandingPolicySpec) -> SafetyThresholds:
         settle_s=landing.settle_s,
         headings_deg=landing.headings_deg,
         heading_tolerance_deg=landing.heading_tolerance_deg,
+        min_window_s=landing.min_window_s,
     )
+
+
+def route_window_of(
+    landing: LandingPolicySpec, motion: RoverMotion
+) -> Callable[[float], LandingWindow] | None:
+    """The rover's landing window over time, where its policy uses its route ("route").
+
+    Other policies broadcast no window, so their UAVs land exactly as before: the
+    route is what a field rover must be configured with, not something it always has.
+    """
+    if landing.policy != "route":
+        return None
+    bounds = StraightBounds(landing.straight_max_lateral_mps2, landing.straight_max_yaw_rate_dps)
+
+    def window_at(t_s: float) -> LandingWindow:
+        s_m, speed_mps, _ = motion.speed.at(t_s)
+        return landing_window(motion.path.curvature, s_m, speed_mps, bounds)
+
+    return window_at
 
 
 class FastRun:
@@ -147,6 +168,7 @@ class FastRun:
             [u.spec.id for u in self.uavs],
             faults=link_faults(scenario.faults, scenario.realism),
             seed=scenario.seed,
+            route_window=route_window_of(scenario.landing, self.rover_motion),
         )
         self.referee = Referee([u.spec.id for u in self.uavs], scenario.rover.body_size_m)
         self.trace = RunTrace(uavs={u.spec.id: u.trace_of for u in self.uavs})
@@ -380,7 +402,8 @@ def companion_end(uav: EmulatedUav) -> CompanionEnd:
     pipeline = uav.cycle.pipeline
     if pipeline is not None and pipeline.automaton.abort_reason:
         reason = f"landing aborted: {reason}"
-    return CompanionEnd(uav.engaged_ever, supervisor.engagement.value, reason)
+    waiting = pipeline.automaton.window_note if pipeline is not None else ""
+    return CompanionEnd(uav.engaged_ever, supervisor.engagement.value, reason, waiting)
 
 
 def run_fast(scenario: Scenario, estimator: str | None = None) -> tuple[RunResult, RunTrace]:

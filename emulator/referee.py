@@ -52,6 +52,8 @@ class CompanionEnd:
     state: str
     """The supervisor's engagement at the end (idle, engaged, released, handed_over, done...)."""
     reason: str = ""
+    waiting: str = ""
+    """What a UAV that is still flying was waiting for (the landing window), if it knows."""
 
 
 class Referee:
@@ -194,4 +196,6 @@ class Referee:
             else:
                 result.outcome = "timeout"
                 result.reason = f"no touchdown within max_time_s = {max_time_s:g} s"
+                if end.waiting:
+                    result.reason += f"; {end.waiting}"
         return list(self.results.values())

@@ -95,6 +95,11 @@ class LandingPolicySpec:
     either bound is exceeded. ``headings_deg``, when given, further restricts
     "safe" to stretches whose heading is within ``heading_tolerance_deg`` of
     one of them (the paper's Fig. 8a/8b "land only on these sides").
+    "route" (issue 15.4): the rover knows its path and broadcasts the landing
+    window (``rover_link.landing_window``: straight where the lateral acceleration
+    stays within ``straight_max_lateral_mps2`` and the yaw rate within
+    ``straight_max_yaw_rate_dps``); safe while at least ``min_window_s`` of straight
+    road is left ahead, and each UAV starts its last metre only where its descent fits.
     """
 
     policy: str = "always"
@@ -103,6 +108,9 @@ class LandingPolicySpec:
     settle_s: float = 1.0
     headings_deg: tuple[float, ...] | None = None
     heading_tolerance_deg: float = 10.0
+    min_window_s: float = 1.5
+    straight_max_lateral_mps2: float = 3.5
+    straight_max_yaw_rate_dps: float = 25.0
 
 
 @dataclass(frozen=True)

@@ -37,12 +37,12 @@ from emulator.scenario import (
 )
 from rover_link.codec import MAX_QUEUE_IDS, MAX_UAV_ID
 from rover_link.config_table import read_bounded
+from rover_link.landing_policy import LANDING_POLICIES
 
 FILE_KEY = "<file>"
 """The key of an error about the file as a whole (missing, unreadable, not TOML)."""
 
 ESTIMATORS = ("vision", "cooperative", "truth")
-LANDING_POLICIES = ("always", "straight-only")
 
 _REQUIRED: Any = object()
 """Default marking a key that must be present."""
@@ -434,6 +434,9 @@ _LANDING: dict[str, _Reader] = {
         t, name, t.numbers(name, default, (_Range(-360.0, 360.0),), min_count=1), 36
     ),
     "heading_tolerance_deg": _num(_Range(0.0, 180.0, lo_open=True)),
+    "min_window_s": _num(_Range(0.0, 600.0)),
+    "straight_max_lateral_mps2": _num(_Range(0.0, 50.0, lo_open=True)),
+    "straight_max_yaw_rate_dps": _num(_Range(0.0, 360.0, lo_open=True)),
 }
 
 _CAMERA: dict[str, _Reader] = {

@@ -5,10 +5,12 @@ positions, resolutions, the phase value table); this module only maps the
 ``messages.py`` dataclasses onto it with cantools. A LandingFlag travels as
 three frames (flag, queue, engaged UAVs) and a RoverState as five, so the
 receiving side assembles whole messages from parts that carry the same
-sequence number and never mixes two samples. Freshness is judged on the
-receiver's own clock (time of receipt): the sender's timestamp rides along
-for the estimator, but the two clocks are not synchronised, so it cannot tell
-a receiver how old a message is.
+sequence number and never mixes two samples. A flag may be preceded by a
+LandingWindow frame (the rover's route, policy "route"): optional, so a flag
+from a rover that sends none is whole without it, and its window is unknown.
+Freshness is judged on the receiver's own clock (time of receipt): the
+sender's timestamp rides along for the estimator, but the two clocks are not
+synchronised, so it cannot tell a receiver how old a message is.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import cantools
 from cantools.database.can import Database, Message
 from cantools.database.errors import DecodeError, EncodeError
 
-from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
+from rover_link.messages import LandingFlag, LandingWindow, RoverState, UavPhase, UavStatus
 from rover_link.transports.base import Frame
 
 DBC_PATH = Path(__file__).with_name("coopland.dbc")
@@ -30,6 +32,7 @@ DBC_PATH = Path(__file__).with_name("coopland.dbc")
 LANDING_FLAG_ID = 0x100
 LANDING_QUEUE_ID = 0x101
 LANDING_ENGAGE_ID = 0x102
+LANDING_WINDOW_ID = 0x103
 FLAG_PART_IDS = (LANDING_FLAG_ID, LANDING_QUEUE_ID, LANDING_ENGAGE_ID)
 UAV_STATUS_BASE_ID = 0x200
 MAX_UAV_ID = 0xFF
@@ -120,13 +123,19 @@ class IdListPart:
 
 
 @dataclass(frozen=True, slots=True)
+class WindowPart:
+    flag_seq: int
+    window: LandingWindow
+
+
+@dataclass(frozen=True, slots=True)
 class RoverPart:
     name: str
     seq: int
     signals: dict[str, float]
 
 
-Part = FlagPart | IdListPart | RoverPart | UavStatus
+Part = FlagPart | IdListPart | WindowPart | RoverPart | UavStatus
 
 
 class RoverLinkCodec:
@@ -136,6 +145,7 @@ class RoverLinkCodec:
         db = load_dbc(dbc_path)
         self._flag = db.get_message_by_frame_id(LANDING_FLAG_ID)
         self._id_lists = {i: db.get_message_by_frame_id(i) for i in FLAG_PART_IDS[1:]}
+        self._window = db.get_message_by_frame_id(LANDING_WINDOW_ID)
         self._status = db.get_message_by_frame_id(UAV_STATUS_BASE_ID)
         self._rover = {name: db.get_message_by_name(name) for name in ROVER_PARTS}
         choices = self._status.get_signal_by_name("Phase").choices or {}
@@ -154,7 +164,11 @@ class RoverLinkCodec:
         return Frame(message.frame_id if frame_id is None else frame_id, data)
 
     def encode_flag(self, flag: LandingFlag) -> list[Frame]:
-        """LandingFlag, LandingQueue and LandingEngage, tied together by the flag's seq."""
+        """LandingFlag, LandingQueue and LandingEngage, tied together by the flag's seq.
+
+        With a window, LandingWindow goes first: a receiver completes the flag on its
+        last required part, and finds the window already there.
+        """
         for name, ids in (("queue", flag.queue), ("engaged ids", flag.engaged_uav_ids)):
             if len(ids) > MAX_QUEUE_IDS:
                 raise ValueError(f"{name}: {len(ids)}; the DBC holds at most {MAX_QUEUE_IDS}")
@@ -172,7 +186,28 @@ class RoverLinkCodec:
             },
         )
         lists = ((LANDING_QUEUE_ID, flag.queue), (LANDING_ENGAGE_ID, flag.engaged_uav_ids))
-        return [flag_frame, *(self._encode_ids(i, flag.seq, ids) for i, ids in lists)]
+        frames = [flag_frame, *(self._encode_ids(i, flag.seq, ids) for i, ids in lists)]
+        if flag.window is not None:
+            frames.insert(0, self._encode_window(flag.seq, flag.window))
+        return frames
+
+    def _encode_window(self, flag_seq: int, window: LandingWindow) -> Frame:
+        """Seconds rounded to the DBC's 0.01 s and capped at its range (a longer stretch is
+        at least that long, which is all a UAV needs to know)."""
+        top = self._window.get_signal_by_name("StraightLeft").maximum or 0.0
+        values = (window.straight_left_s, window.next_straight_in_s, window.next_straight_s)
+        if not all(math.isfinite(v) and v >= 0.0 for v in values):
+            raise ValueError(f"LandingWindow: seconds must be finite and >= 0: {window}")
+        left, next_in, length = (min(round(v, 2), top) for v in values)
+        return self._encode(
+            self._window,
+            {
+                "FlagSeq": wrapped(flag_seq, QUEUE_FLAG_SEQ_BITS),
+                "StraightLeft": left,
+                "NextStraightIn": next_in,
+                "NextStraight": length,
+            },
+        )
 
     def _encode_ids(self, frame_id: int, flag_seq: int, ids: tuple[int, ...]) -> Frame:
         padded = (*ids, *([0] * (MAX_QUEUE_IDS - len(ids))))
@@ -223,6 +258,10 @@ class RoverLinkCodec:
                 safe=bool(s["Safe"]),
                 cleared_uav_id=cleared or None,
             )
+        if frame_id == LANDING_WINDOW_ID:
+            s = self._signals(self._window, frame)
+            window = LandingWindow(s["StraightLeft"], s["NextStraightIn"], s["NextStraight"])
+            return WindowPart(flag_seq=int(s["FlagSeq"]), window=window)
         if frame_id in self._id_lists:
             message = self._id_lists[frame_id]
             s = self._signals(message, frame)
@@ -339,6 +378,7 @@ class FrameAssembler:
         self.max_age_s = max_age_s
         self.stats = AssemblerStats()
         self._flag_parts: dict[int, tuple[FlagPart | IdListPart, float]] = {}
+        self._window_part: tuple[WindowPart, float] | None = None
         self._rover: _RoverAssembly | None = None
         self._flag_seq = SequenceFilter(FLAG_SEQ_BITS, max_age_s)
         self._rover_seq = SequenceFilter(ROVER_SEQ_BITS, max_age_s)
@@ -359,6 +399,9 @@ class FrameAssembler:
             return self._on_status(part, received_s)
         if isinstance(part, RoverPart):
             return self._on_rover_part(part, received_s)
+        if isinstance(part, WindowPart):
+            self._window_part = (part, received_s)
+            return None
         return self._on_flag_part(part, received_s)
 
     def _on_status(self, status: UavStatus, received_s: float) -> UavStatus | None:
@@ -394,6 +437,12 @@ class FrameAssembler:
             self.stats.out_of_order += 1
             return None
         self.stats.flags += 1
+        window, self._window_part = self._window_part, None
+        matched = (
+            window is not None
+            and window[0].flag_seq == seq8
+            and max(times) - window[1] <= self.max_age_s
+        )
         return LandingFlag(
             t_s=flag.t_s,
             safe=flag.safe,
@@ -401,6 +450,7 @@ class FrameAssembler:
             queue=queue.ids,
             seq=flag.seq,
             engaged_uav_ids=engaged.ids,
+            window=window[0].window if matched and window is not None else None,
         )
 
     def _on_rover_part(self, part: RoverPart, received_s: float) -> RoverState | None:

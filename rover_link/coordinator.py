@@ -11,6 +11,10 @@ Rules, each for a reason:
   fresh (received within ``rover_max_age_s``): a rover that cannot tell how
   it moves cannot promise it moves straight. After such a gap the policy
   starts over, so the motion must settle again before the flag comes back.
+* the landing window (policy "route", ``rover_link.landing_window``) goes out with
+  the flag, counted down from when the rover's state came in, so a flag sent a
+  cycle later does not promise the same seconds again; no window, or a stale
+  rover state, sends none (unknown).
 * one UAV is cleared at a time, the head of the LandingQueue.
 * the cleared UAV that reports LANDED holds the pad until it reports DONE —
   it has taken off *and* flown clear of the pad (the UAV judges that: it knows
@@ -46,7 +50,7 @@ from dataclasses import dataclass
 from rover_link.coordinator_state import CoordinatorState
 from rover_link.landing_policy import LandingSafetyPolicy, SafetyThresholds
 from rover_link.landing_queue import LandingQueue
-from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
+from rover_link.messages import LandingFlag, LandingWindow, RoverState, UavPhase, UavStatus
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +83,7 @@ class RoverCoordinator:
         self._known = frozenset(ids)
         self._policy = LandingSafetyPolicy(thresholds)
         self._rover: tuple[RoverState, float] | None = None
+        self._window: LandingWindow | None = None
         self._policy_safe = False
         self._phase: dict[int, UavPhase] = {}
         self._on_pad: set[int] = set()
@@ -156,12 +161,16 @@ class RoverCoordinator:
 
     # -- inputs -------------------------------------------------------------------------------
 
-    def on_rover_state(self, state: RoverState, now_s: float) -> None:
-        """The rover's motion, received at ``now_s`` (the caller's clock)."""
+    def on_rover_state(
+        self, state: RoverState, now_s: float, window: LandingWindow | None = None
+    ) -> None:
+        """The rover's motion, received at ``now_s`` (the caller's clock), and the window
+        its route leaves ahead of it (None: no route known)."""
         if not self._rover_fresh(now_s):
             self._policy = LandingSafetyPolicy(self.thresholds)
         self._rover = (state, now_s)
-        self._policy_safe = self._policy.update(state)
+        self._window = window
+        self._policy_safe = self._policy.update(state, window)
 
     def on_status(self, status: UavStatus, now_s: float) -> None:
         """A UAV's report, already in order and deduplicated by the codec."""
@@ -229,6 +238,7 @@ class RoverCoordinator:
             queue=self.queue.order,
             seq=self._seq,
             engaged_uav_ids=self.engaged,
+            window=self._window_now(now_s),
         )
 
     def rover_state(self, now_s: float) -> RoverState | None:
@@ -240,6 +250,19 @@ class RoverCoordinator:
         return events
 
     # -- internals ----------------------------------------------------------------------------
+
+    def _window_now(self, now_s: float) -> LandingWindow | None:
+        """The window as of ``now_s``: what has elapsed since the rover's state is gone."""
+        if self._window is None or self._rover is None or not self._rover_fresh(now_s):
+            return None
+        w, elapsed = self._window, max(0.0, now_s - self._rover[1])
+        if elapsed == 0.0:
+            return w
+        return LandingWindow(
+            max(0.0, w.straight_left_s - elapsed),
+            max(0.0, w.next_straight_in_s - elapsed),
+            w.next_straight_s,
+        )
 
     def _rover_fresh(self, now_s: float) -> bool:
         return self._rover is not None and now_s - self._rover[1] <= self.rover_max_age_s

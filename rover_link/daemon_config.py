@@ -16,7 +16,7 @@ from typing import Any
 
 from rover_link.codec import MAX_QUEUE_IDS, MAX_UAV_ID
 from rover_link.config_table import FILE_KEY, ConfigError, ConfigTable, read_toml
-from rover_link.landing_policy import SafetyThresholds
+from rover_link.landing_policy import LANDING_POLICIES, SafetyThresholds
 from rover_link.link_config import (
     LINK_TRANSPORTS,
     MAX_LINK_AGE_S,
@@ -42,7 +42,6 @@ __all__ = [
 ]
 
 ROVER_SOURCES = ("mavlink", "udp-state")
-LANDING_POLICIES = ("always", "straight-only")
 MAX_SOCKET_PATH = 107
 MAX_HEADINGS = 36
 STATE_FEED_RECEIVER_ID = 0xFE
@@ -147,6 +146,10 @@ def _landing(t: ConfigTable) -> SafetyThresholds:
         heading_tolerance_deg=t.number(
             "heading_tolerance_deg", defaults.heading_tolerance_deg, 0.0, high=180.0
         ),
+        # "route" needs the rover's route to compute a landing window; the daemon has no
+        # route source yet, so it broadcasts no window and "route" acts as "straight-only"
+        # (README, Landing policy). The key is read so a field config is ready for one.
+        min_window_s=t.number("min_window_s", defaults.min_window_s, 0.0, high=600.0),
     )
     t.close(())
     return thresholds

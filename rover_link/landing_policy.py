@@ -1,9 +1,17 @@
 """When is it safe to land? Decided by the rover from its own motion (paper §VI.A).
 
-Safe on approximately straight stretches, unsafe during turns and hard
-acceleration. Hysteresis: unsafe the moment a bound is exceeded, safe again
-only after the motion has stayed within bounds for ``settle_s`` — a UAV
+"straight-only": safe on approximately straight stretches, unsafe during turns
+and hard acceleration. Hysteresis: unsafe the moment a bound is exceeded, safe
+again only after the motion has stayed within bounds for ``settle_s`` — a UAV
 committed to a descent should not see the flag flicker at the end of a turn.
+
+"route" (issue 15.4): the rover knows its route, so it need not wait for a turn
+to tell it is turning: safe while the straight road left ahead
+(``rover_link.landing_window``) lasts at least ``min_window_s``, unsafe ahead
+of a corner. ``min_window_s`` is the least any landing's last metre takes; the
+UAV, which knows its own height, decides from the window itself whether its
+descent fits (``companion.landing.automaton``). Without a window (no route
+configured) it cannot promise any stretch, and falls back to "straight-only".
 """
 
 from __future__ import annotations
@@ -11,7 +19,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rover_link.messages import RoverState
+from rover_link.messages import LandingWindow, RoverState
+
+LANDING_POLICIES = ("always", "straight-only", "route")
 
 
 @dataclass(frozen=True)
@@ -22,6 +32,7 @@ class SafetyThresholds:
     settle_s: float = 1.0
     headings_deg: tuple[float, ...] | None = None
     heading_tolerance_deg: float = 10.0
+    min_window_s: float = 1.5
 
 
 def _heading_allowed(heading_rad: float, thresholds: SafetyThresholds) -> bool:
@@ -49,14 +60,18 @@ class LandingSafetyPolicy:
     """Turns a stream of RoverState into the landing flag's 'safe' bit."""
 
     def __init__(self, thresholds: SafetyThresholds) -> None:
-        if thresholds.policy not in ("always", "straight-only"):
+        if thresholds.policy not in LANDING_POLICIES:
             raise ValueError(f"unknown landing policy {thresholds.policy!r}")
         self.thresholds = thresholds
         self._within_since_s: float | None = None
 
-    def update(self, state: RoverState) -> bool:
+    def update(self, state: RoverState, window: LandingWindow | None = None) -> bool:
+        """Safe now? ``window`` is the route's look ahead, where the rover knows its route."""
         if self.thresholds.policy == "always":
             return True
+        if self.thresholds.policy == "route" and window is not None:
+            self._within_since_s = None
+            return window.straight_left_s >= self.thresholds.min_window_s
         if not motion_within_bounds(state, self.thresholds):
             self._within_since_s = None
             return False

@@ -52,7 +52,13 @@ from cryptography.hazmat.primitives import hashes
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 from cryptography.hazmat.primitives.kdf.hkdf import HKDF
 
-from rover_link.codec import FLAG_PART_IDS, MAX_QUEUE_IDS, ROVER_PARTS, UAV_STATUS_BASE_ID
+from rover_link.codec import (
+    FLAG_PART_IDS,
+    LANDING_WINDOW_ID,
+    MAX_QUEUE_IDS,
+    ROVER_PARTS,
+    UAV_STATUS_BASE_ID,
+)
 from rover_link.transports.base import MAX_CLASSIC_DLC, MAX_STANDARD_ID, Frame
 
 ROVER_ID = 0
@@ -67,7 +73,7 @@ NO_ECHO = 0
 REPLAY_WINDOW = 64
 MAX_LISTED = MAX_QUEUE_IDS
 FRAME_HEADER = struct.Struct(">HB")
-ROVER_FRAME_IDS = frozenset((*FLAG_PART_IDS, *ROVER_PARTS.values()))
+ROVER_FRAME_IDS = frozenset((*FLAG_PART_IDS, LANDING_WINDOW_ID, *ROVER_PARTS.values()))
 MAX_FRAMES = 16
 
 

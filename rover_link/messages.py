@@ -32,6 +32,24 @@ class RoverState:
 
 
 @dataclass(frozen=True, slots=True)
+class LandingWindow:
+    """How much straight road the rover has ahead, from its route (issue 15.4).
+
+    Seconds at the rover's current speed, counted from the flag's time: a UAV
+    that knows them starts its last metres of descent only where they fit, and
+    waits out a corner close to the pad instead of descending into it.
+    ``straight_left_s`` is 0 in a corner; ``next_straight_in_s`` is how long until
+    the straight stretch after the coming corner begins, ``next_straight_s`` how
+    long that one lasts. Each is capped at the rover's look-ahead horizon (a
+    stretch that reaches it is "at least this long").
+    """
+
+    straight_left_s: float
+    next_straight_in_s: float
+    next_straight_s: float
+
+
+@dataclass(frozen=True, slots=True)
 class LandingFlag:
     """The rover's word on landing: is it safe now, and which UAV may land.
 
@@ -47,6 +65,9 @@ class LandingFlag:
     engaged_uav_ids: tuple[int, ...] = ()
     """UAVs the rover's operator has engaged (fleet engage); a companion acts on its id
     appearing here, never on finding it already present when it starts."""
+    window: LandingWindow | None = None
+    """The straight road ahead, where the rover knows its route (policy "route");
+    ``None`` = unknown: an older rover, or no route, and the UAVs land as they always did."""
 
 
 class UavPhase(enum.Enum):

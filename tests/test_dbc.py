@@ -18,7 +18,7 @@ import cantools
 from emulator.fast_link import FastRoverLink, _drain
 from rover_link.codec import DBC_PATH, RoverLinkCodec, load_dbc
 from rover_link.landing_policy import SafetyThresholds
-from rover_link.messages import RoverState, UavPhase, UavStatus
+from rover_link.messages import LandingWindow, RoverState, UavPhase, UavStatus
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -47,7 +47,11 @@ def test_every_message_has_a_cycle_time_and_every_uav_its_own_ids():
 
 def _frames_of_a_fast_run():
     """Everything the rover and UAVs 1, 2 and 255 send in two seconds of fast mode."""
-    link = FastRoverLink(SafetyThresholds(), [1, 2, 255])
+    link = FastRoverLink(
+        SafetyThresholds(policy="route"),
+        [1, 2, 255],
+        route_window=lambda t: LandingWindow(max(0.0, 4.0 - t), 7.0 - t, 4.0),
+    )
     listener = link._bus()  # a tool on the bus: hears every frame
     codec = RoverLinkCodec()
     try:
@@ -73,7 +77,7 @@ def test_cantools_decodes_every_frame_the_project_sends():
     for frame in frames:
         db.decode_message(frame.arbitration_id, frame.data)  # raises on an unknown id
         seen.add(frame.arbitration_id)
-    assert {0x100, 0x101, 0x102, 0x110, 0x114, 0x180, 0x201, 0x2FF, 0x401, 0x4FF} <= seen
+    assert {0x100, 0x101, 0x102, 0x103, 0x110, 0x114, 0x180, 0x201, 0x2FF, 0x401, 0x4FF} <= seen
     status = db.decode_message(0x202, frames[[f.arbitration_id for f in frames].index(0x202)].data)
     assert status["UavId"] == 2
 

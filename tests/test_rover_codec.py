@@ -9,6 +9,7 @@ from rover_link.codec import (
     LANDING_ENGAGE_ID,
     LANDING_FLAG_ID,
     LANDING_QUEUE_ID,
+    LANDING_WINDOW_ID,
     ROVER_PARTS,
     UAV_STATUS_BASE_ID,
     FrameAssembler,
@@ -17,7 +18,7 @@ from rover_link.codec import (
     is_newer,
     load_dbc,
 )
-from rover_link.messages import LandingFlag, RoverState, UavPhase, UavStatus
+from rover_link.messages import LandingFlag, LandingWindow, RoverState, UavPhase, UavStatus
 from rover_link.transports.base import Frame
 
 CODEC = RoverLinkCodec()
@@ -295,3 +296,50 @@ def test_status_sequences_are_kept_per_uav():
     ]
     decoded, _ = _assemble(frames)
     assert [(s.uav_id, s.seq) for s in decoded] == [(1, 100), (2, 3)]
+
+
+# -- the landing window (issue 15.4) -----------------------------------------------------------
+
+
+def _windowed(seq=7, window=None):
+    return LandingFlag(3.0, True, 1, (1, 2), seq=seq, engaged_uav_ids=(1, 2), window=window)
+
+
+def test_landing_window_round_trips_through_the_dbc_at_its_resolution():
+    window = LandingWindow(3.456, 12.001, 4.0)
+    frames = CODEC.encode_flag(_windowed(window=window))
+    assert frames[0].arbitration_id == LANDING_WINDOW_ID  # before the parts that complete a flag
+    decoded = load_dbc().decode_message(LANDING_WINDOW_ID, frames[0].data)
+    assert decoded["FlagSeq"] == 7
+    assert decoded["StraightLeft"] == pytest.approx(3.46)
+    assert decoded["NextStraightIn"] == pytest.approx(12.0)
+    assert decoded["NextStraight"] == pytest.approx(4.0)
+    assembler = FrameAssembler(max_age_s=0.5)
+    out = [assembler.feed(f, 3.0) for f in frames]
+    assert out[-1] == _windowed(window=LandingWindow(3.46, 12.0, 4.0))
+
+
+def test_a_flag_without_a_window_frame_has_an_unknown_window():
+    """An older rover sends no LandingWindow: the flag is whole without it."""
+    frames = CODEC.encode_flag(_windowed())
+    assert LANDING_WINDOW_ID not in [f.arbitration_id for f in frames]
+    assembler = FrameAssembler(max_age_s=0.5)
+    assert [assembler.feed(f, 3.0) for f in frames][-1] == _windowed()
+
+
+def test_a_window_of_another_flag_is_not_attached():
+    assembler = FrameAssembler(max_age_s=0.5)
+    stale = CODEC.encode_flag(_windowed(seq=7, window=LandingWindow(4.0, 7.0, 4.0)))[0]
+    assembler.feed(stale, 3.0)
+    flag = [assembler.feed(f, 3.0) for f in CODEC.encode_flag(_windowed(seq=8))][-1]
+    assert flag is not None and flag.window is None
+
+
+def test_window_seconds_beyond_the_dbc_are_capped_and_nonsense_refused():
+    frames = CODEC.encode_flag(_windowed(window=LandingWindow(1e6, 0.0, 700.0)))
+    decoded = load_dbc().decode_message(LANDING_WINDOW_ID, frames[0].data)
+    assert decoded["StraightLeft"] == pytest.approx(655.35)
+    with pytest.raises(ValueError):
+        CODEC.encode_flag(_windowed(window=LandingWindow(-1.0, 0.0, 0.0)))
+    with pytest.raises(ValueError):
+        CODEC.encode_flag(_windowed(window=LandingWindow(math.nan, 0.0, 0.0)))

@@ -15,6 +15,20 @@ fix); below it the pad is expected to be out of view and the descent goes
 on. No usable estimate for ``lost_abort_s`` aborts the landing: ABORTED holds
 and climbs, and the reason says why.
 
+The landing window (issue 15.4): a rover that knows its route says how much
+straight road is left ahead (``LandingFlag.window``). Then, at or below
+``window_floor_m``, a descent starts only where the straight road left covers
+the rest of it (``descent_time_s`` + ``window_start_margin_s``) and goes
+around, above ``commit_height_m``, the moment it no longer does
+(LANDING_WINDOW_CLOSING): a UAV descending into a corner it cannot follow
+slid off the pad or met the rover's body. Above the floor any stretch carries
+the descent part of the way (the cleared UAV holds its height close behind the
+pad through the corner), so short stretches still bring it down. A route whose
+stretches are all too short for the last metre ends in ABORTED after
+``no_window_abort_s`` (NO_LANDING_WINDOW), saying so, instead of waiting to a
+timeout. No window (an older rover, no route): all of this is off, and the
+automaton does exactly what it did before.
+
 Escalation that ends (``companion.safety.fault_table``): waiting never lasts
 for ever. No flag from the rover for ``rover_silent_abort_s``, a rover that
 says "unsafe" without a break for ``rover_unsafe_abort_s``, or
@@ -62,6 +76,28 @@ class AutomatonConfig:
     """Climbing faster than this before PX4's land detector speaks: the sensed touchdown
     was a float in ground effect, and the descent is flown again. For ``touch_rise_s``: a
     bounce off the pad at the contact is not a climb."""
+    window_floor_m: float = 1.0
+    """With a known landing window: below this a descent needs the window to cover it."""
+    window_start_margin_s: float = 1.0
+    """Straight road beyond the modelled descent a start needs: the descent behind the
+    cone (it sinks only as the UAV closes in), the rest on the pad, a late flag."""
+    window_touchdown_mps: float = 0.35
+    window_speed_per_height_per_s: float = 0.35
+    """The descent's speed law, as the controller's vertical reference flies it
+    (``companion.control.vertical_reference.DescentLimits``; the pipeline copies them)."""
+    window_hold_height_m: float = 1.0
+    """The lowest a cleared UAV waits out a corner (``CloseTrack.min_height_m``)."""
+    no_window_abort_s: float = 20.0
+
+
+def descent_time_s(height_m: float, cfg: AutomatonConfig) -> float:
+    """Seconds from ``height_m`` to the pad at the vertical reference's speed law.
+
+    dh/dt = −(v₀ + k·h) integrates to t = ln(1 + k·h/v₀)/k; its 2 m/s cap is ignored,
+    which only overestimates (from 1 m: 1.98 s).
+    """
+    v0, k = cfg.window_touchdown_mps, cfg.window_speed_per_height_per_s
+    return math.log1p(k * max(0.0, height_m) / v0) / k
 
 
 def _since(started_s: float | None, active: bool, t_s: float) -> float | None:
@@ -84,6 +120,11 @@ class LandingAutomaton:
         self._started_s: float | None = None
         self._rest_since_s: float | None = None
         self._rise_since_s: float | None = None
+        self._no_window_since_s: float | None = None
+        self._longest_window_s = 0.0
+        self.window_go_arounds = 0
+        self.window_note = ""
+        """Why a UAV with a known window is still waiting, for a result that did not land."""
         self.abort_reason = ""
         self.abort_condition: Condition | None = None
 
@@ -121,7 +162,9 @@ class LandingAutomaton:
         if mode is FlightMode.HOVER_TRACK:
             fresh = estimate is not None and estimate.fix_age_s <= cfg.resume_fix_age_s
             if self.cleared_to_land(flag) and tracking and fresh and may_descend:
-                return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
+                height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
+                if self._window_allows_start(flag, height):
+                    return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
         elif mode is FlightMode.LAND:
             height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
             resting = self._resting(t_s, telemetry, height)
@@ -139,6 +182,11 @@ class LandingAutomaton:
             stale = estimate is None or estimate.fix_age_s > cfg.lost_in_land_s
             if stale and height > cfg.final_height_m:
                 return self._switch(t_s, FlightMode.HOVER_TRACK, "abort: target lost")
+            if self._window_closing(flag, height):
+                self.window_go_arounds += 1
+                return self._switch(
+                    t_s, FlightMode.HOVER_TRACK, "abort: the straight road ends before the descent"
+                )
             if not self.cleared_to_land(flag) and height > self.config.commit_height_m:
                 reason = "rover: unsafe" if flag is not None and not flag.safe else "not cleared"
                 return self._switch(t_s, FlightMode.HOVER_TRACK, f"abort: {reason}")
@@ -156,6 +204,50 @@ class LandingAutomaton:
             ):
                 return self._switch(t_s, FlightMode.TAKEOFF, "waited on the pad")
         return None
+
+    def _window_allows_start(self, flag: LandingFlag | None, height_m: float) -> bool:
+        """May a descent start from ``height_m``? Always without a window, and above the
+        floor (with half a metre's hysteresis, so a UAV held at the floor does not
+        start and stop every cycle); low, only where the straight road left covers it."""
+        window = flag.window if flag is not None else None
+        cfg = self.config
+        if window is None or height_m > cfg.window_floor_m + 0.5:
+            return True
+        need = descent_time_s(height_m, cfg) + cfg.window_start_margin_s
+        if window.straight_left_s >= need:
+            return True
+        self.window_note = (
+            f"waiting close for a straight stretch: {window.straight_left_s:.1f} s left, "
+            f"{need:.1f} s needed from {height_m:.1f} m; the next, "
+            f"{window.next_straight_s:.1f} s long, in {window.next_straight_in_s:.1f} s"
+        )
+        return False
+
+    def _window_closing(self, flag: LandingFlag | None, height_m: float) -> bool:
+        """Low in a descent the straight road left no longer covers: go around (climb to the
+        close track) rather than descend into the corner. Below the commit height it
+        finishes, as for any other reason."""
+        window = flag.window if flag is not None else None
+        cfg = self.config
+        if window is None or not cfg.commit_height_m < height_m <= cfg.window_floor_m:
+            return False
+        if window.straight_left_s >= descent_time_s(height_m, cfg):
+            return False
+        self.window_note = (
+            f"went around {self.window_go_arounds + 1} time(s): the straight road ended "
+            f"{descent_time_s(height_m, cfg) - window.straight_left_s:.1f} s before the "
+            f"descent from {height_m:.1f} m would have"
+        )
+        return True
+
+    def _best_window_s(self, flag: LandingFlag | None) -> float | None:
+        """The longest stretch the route offers now: the one the rover is on (while it says
+        safe) or the next. None where the window is unknown."""
+        window = flag.window if flag is not None else None
+        if window is None:
+            return None
+        current = window.straight_left_s if flag is not None and flag.safe else 0.0
+        return max(current, window.next_straight_s)
 
     def _resting(self, t_s: float, telemetry: VehicleTelemetry, height_m: float) -> bool:
         """The descent has stopped low over the pad: the UAV rests on it, spool down.
@@ -230,6 +322,14 @@ class LandingAutomaton:
         self._lost_since_s = _since(self._lost_since_s, not tracking, t_s)
         self._silent_since_s = _since(self._silent_since_s, flag is None, t_s)
         self._unsafe_since_s = _since(self._unsafe_since_s, flag is not None and not flag.safe, t_s)
+        # NO_LANDING_WINDOW: no stretch the last metre (from the close track) fits in.
+        best = self._best_window_s(flag)
+        need = descent_time_s(cfg.window_hold_height_m, cfg) + cfg.window_start_margin_s
+        no_window = best is not None and best < need
+        if no_window and best is not None:
+            started = self._no_window_since_s is None
+            self._longest_window_s = best if started else max(self._longest_window_s, best)
+        self._no_window_since_s = _since(self._no_window_since_s, no_window, t_s)
         assert self._started_s is not None
         if self._lost_since_s is not None and t_s - self._lost_since_s >= cfg.lost_abort_s:
             return Condition.TARGET_LOST_LONG, f"target lost for {cfg.lost_abort_s:g} s"
@@ -248,6 +348,16 @@ class LandingAutomaton:
             return (
                 Condition.ROVER_UNSAFE_LONG,
                 f"rover unsafe for {cfg.rover_unsafe_abort_s:g} s",
+            )
+        if (
+            self._no_window_since_s is not None
+            and t_s - self._no_window_since_s >= cfg.no_window_abort_s
+        ):
+            return (
+                Condition.NO_LANDING_WINDOW,
+                f"no landing window for {cfg.no_window_abort_s:g} s: the rover's straight "
+                f"stretches last at most {self._longest_window_s:.1f} s, the last "
+                f"{cfg.window_hold_height_m:g} m of descent needs {need:.1f} s",
             )
         if t_s - self._started_s >= cfg.max_wait_s:
             return Condition.WAITED_TOO_LONG, f"no landing within {cfg.max_wait_s:g} s"

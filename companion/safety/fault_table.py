@@ -65,6 +65,8 @@ class Condition(enum.Enum):
     ROVER_LINK_SILENT_LONG = "no landing flag for rover_silent_abort_s"
     ROVER_UNSAFE = "the rover says landing is unsafe"
     ROVER_UNSAFE_LONG = "the rover unsafe for rover_unsafe_abort_s"
+    LANDING_WINDOW_CLOSING = "low in the descent, the rover's straight road ends before it would"
+    NO_LANDING_WINDOW = "the rover's route has no straight stretch the last metre fits in"
     WAITED_TOO_LONG = "engaged for max_wait_s without a landing"
     GEOFENCE_CEILING = "above the altitude ceiling"
     GEOFENCE_FLOOR = "below the altitude floor away from the pad"
@@ -218,6 +220,22 @@ FAULT_TABLE: tuple[Rule, ...] = (
         Condition.ROVER_UNSAFE_LONG,
         Action.LAND_CLEAR,
         "unsafe without a break for rover_unsafe_abort_s (120 s)",
+        "landing.automaton",
+    ),
+    Rule(
+        Condition.LANDING_WINDOW_CLOSING,
+        Action.ABORT_DESCENT,
+        "with a known landing window, between commit_height_m (0.5 m) and window_floor_m "
+        "(1.5 m), the straight road left shorter than the descent still needs: go around "
+        "to the close track, wait there through the corner; a start down there needs "
+        "window_start_margin_s (1 s) on top",
+        "landing.automaton",
+    ),
+    Rule(
+        Condition.NO_LANDING_WINDOW,
+        Action.LAND_CLEAR,
+        "for no_window_abort_s (20 s) neither the stretch the rover is on nor the next "
+        "lasts the descent from the close track (1 m) plus the margin",
         "landing.automaton",
     ),
     Rule(

@@ -1,0 +1,56 @@
+"""Issue 15.4 end to end: the staircase's corners in the field profile, with the route policy.
+
+Fast mode, cooperative estimator, field profile, 2 m/s gusts, the field campaign's
+staircase (30 m steps, 10 m wide, 5 m corners). At 4 and 5 m/s (0.33 and 0.51 g in the
+corners: a rover drives those) every seed lands, on a straight leg; at 6-8 m/s
+(0.73-1.30 g) nothing unsafe happens, and a UAV that did not land says why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from emulator.fast_runner import run_fast
+from emulator.rover_motion import RoverMotion
+from emulator.scenario_loader import load_scenario
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = load_scenario(REPO / "scenarios/field-staircase-5mps-route.toml")
+SEEDS = range(6)
+
+
+def _at(speed_mps: float, seed: int, max_time_s: float | None = None):
+    rover = dataclasses.replace(SCENARIO.rover, speed_mps=speed_mps)
+    scenario = dataclasses.replace(SCENARIO, seed=seed, rover=rover)
+    if max_time_s is not None:
+        scenario = dataclasses.replace(scenario, max_time_s=max_time_s)
+    return scenario, run_fast(scenario)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed_mps", [4.0, 5.0])
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_staircase_lands_on_a_straight_leg_at_the_speeds_its_corners_allow(speed_mps, seed):
+    scenario, (result, trace) = _at(speed_mps, seed)
+    (uav,) = result.uavs
+    assert result.unsafe == 0 and uav.outcome == "landed", (uav.outcome, uav.reason)
+    contact = trace.uavs[1].contact
+    assert contact is not None
+    motion = RoverMotion(scenario.rover)
+    assert motion.path.curvature(motion.distance_at(contact.t_s)) == 0.0  # not in a corner
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed_mps", [6.0, 7.0, 8.0])
+@pytest.mark.parametrize("seed", SEEDS)
+def test_faster_than_its_corners_allow_nothing_unsafe_and_the_result_says_why(speed_mps, seed):
+    """In the campaign's 60 s: a landing, or an outcome whose reason names the window."""
+    _, (result, _) = _at(speed_mps, seed, max_time_s=60.0)
+    (uav,) = result.uavs
+    assert result.unsafe == 0, (uav.outcome, uav.reason)
+    if uav.outcome != "landed":
+        assert uav.outcome in ("aborted", "timeout")
+        assert "window" in uav.reason or "straight" in uav.reason, uav.reason
