@@ -319,3 +319,25 @@ def test_an_unreadable_schedule_is_set_aside_and_the_daemon_starts_afresh(tmp_pa
     assert daemon.restored_schedule(config) is None
     assert not config.queue.state_file.exists()
     assert config.queue.state_file.with_name("schedule.json.corrupt").exists()
+
+
+def test_the_route_policy_is_accepted_and_without_a_route_acts_as_straight_only(
+    tmp_path: Path,
+) -> None:
+    """The daemon has no route source yet (README, Landing policy): no window goes out."""
+    from rover_link.coordinator import RoverCoordinator
+    from rover_link.messages import RoverState
+
+    path = _emulator_config(tmp_path, 47999)
+    text = path.read_text().replace(
+        "[landing]", '[landing]\npolicy = "route"\nmin_window_s = 2.0', 1
+    )
+    text = text.replace('policy = "straight-only"\n', "", 1).replace('policy = "always"\n', "", 1)
+    path.write_text(text)
+    config = load_config(path)
+    assert config.landing.policy == "route" and config.landing.min_window_s == 2.0
+    coordinator = RoverCoordinator(config.landing, [1], landing_timeout_s=60.0)
+    turning = RoverState(0.0, (0, 0, 0.4), (1, 0, 0), (0, 0, 0), 0.0, 0.5)
+    coordinator.on_rover_state(turning, 0.0)
+    flag = coordinator.tick(0.0)
+    assert flag.window is None and not flag.safe

@@ -97,6 +97,13 @@ def test_square_lands_only_on_the_sides_perpendicular_to_x():
     assert scenario.landing.headings_deg == (90.0, -90.0)
 
 
+def test_the_route_policy_and_its_window_bounds_are_read():
+    scenario = load_scenario(SCENARIOS / "field-staircase-5mps-route.toml")
+    assert scenario.landing.policy == "route"
+    assert scenario.landing.min_window_s == 1.5
+    assert scenario.landing.straight_max_yaw_rate_dps == 25.0
+
+
 def test_absent_optional_tables_and_keys_take_the_dataclass_defaults(tmp_path: Path):
     scenario = load_scenario(write(tmp_path, MINIMAL))
     assert scenario.seed == 0
@@ -203,6 +210,9 @@ def test_negative_speed_message_reads_as_one_line(tmp_path: Path):
         ("sim", "control_rate_hz = 1000", "sim.control_rate_hz"),
         ("landing", "heading_tolerance_deg = 0", "landing.heading_tolerance_deg"),
         ("landing", 'policy = "sometimes"', "landing.policy"),
+        ("landing", "min_window_s = -1", "landing.min_window_s"),
+        ("landing", "straight_max_lateral_mps2 = 0", "landing.straight_max_lateral_mps2"),
+        ("landing", "straight_max_yaw_rate_dps = 0", "landing.straight_max_yaw_rate_dps"),
     ],
 )
 def test_each_impossible_setting_names_its_key(tmp_path: Path, table: str, line: str, key: str):
