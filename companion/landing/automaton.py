@@ -16,10 +16,11 @@ on. No usable estimate for ``lost_abort_s`` aborts the landing: ABORTED holds
 and climbs, and the reason says why.
 
 The landing window (issue 15.4): a rover that knows its route says how much
-straight road is left ahead (``LandingFlag.window``). Then, at or below
-``window_floor_m``, a descent starts only where the straight road left covers
-the rest of it (``descent_time_s`` + ``window_start_margin_s``) and goes
-around, above ``commit_height_m``, the moment it no longer does
+straight road is left ahead (``LandingFlag.window``). Then, low (within half a
+metre above ``window_floor_m``), a descent starts only where the straight road
+left covers the rest of it (``descent_time_s`` + ``window_start_margin_s``);
+below the floor it goes around, above ``commit_height_m``, the moment it no
+longer does
 (LANDING_WINDOW_CLOSING): a UAV descending into a corner it cannot follow
 slid off the pad or met the rover's body. Above the floor any stretch carries
 the descent part of the way (the cleared UAV holds its height close behind the
