@@ -12,6 +12,7 @@ down for a vehicle, never the emulator's truth of one flight.
 from __future__ import annotations
 
 import json
+import math
 import secrets
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,8 +20,9 @@ from typing import Any
 
 from companion.pipeline import PipelineConfig
 from emulator.fast_uav import pipeline_config
+from emulator.realism.rover_broadcast import RoverBroadcast
 from emulator.realism.uav_realism import UavRealism
-from emulator.scenario import Scenario, UavSpec
+from emulator.scenario import Scenario, StaircasePath, UavSpec, WaypointPath
 from rover_link.key_files import public_bytes, signing_key
 
 HOST = "127.0.0.1"
@@ -187,11 +189,14 @@ def daemon_tables(
     keys: HilKeys,
     *,
     state_file: Path | None = None,
+    route: dict[str, Any] | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """The rover daemon's config; ``state_file`` keeps its schedule across a restart."""
+    """The rover daemon's config; ``state_file`` keeps its schedule across a restart,
+    ``route`` is its ``[route]`` (``route_table``)."""
     landing = scenario.landing
     landing_table: dict[str, Any] = {
         "policy": landing.policy,
+        "min_window_s": landing.min_window_s,
         "max_yaw_rate_dps": landing.max_yaw_rate_dps,
         "max_accel_mps2": landing.max_accel_mps2,
         "settle_s": landing.settle_s,
@@ -221,4 +226,46 @@ def daemon_tables(
             "max_age_s": 0.5,
         },
         "broadcast": {"rate_hz": ROVER_STATE_RATE_HZ},
+        **({} if route is None else {"route": route}),
+    }
+
+
+def route_table(scenario: Scenario, broadcast: RoverBroadcast) -> dict[str, Any] | None:
+    """The scenario's path as the daemon's ``[route]``, in the rover's own frame, where the
+    policy is "route" and the path is a field rover's kind of route: waypoints, or a
+    staircase written out as the waypoints of every step the run can reach. A sine is no
+    waypoint route: None, and the daemon's "route" then acts as "straight-only".
+
+    The points go into the frame the rover's states are in (``broadcast``: in the field
+    profile its origin and axes are its own).
+    """
+    landing, rover = scenario.landing, scenario.rover
+    if landing.policy != "route":
+        return None
+    path = rover.path
+    if isinstance(path, WaypointPath):
+        points, loop, radius = list(path.points), path.loop, path.corner_radius_m
+    elif isinstance(path, StaircasePath):
+        top_speed = max(
+            [rover.speed_mps or 0.0, *(v for _, v in rover.speed_profile or ())], default=0.0
+        )
+        steps = math.ceil(top_speed * scenario.max_time_s / path.step_length_m) + 2
+        c, s = math.cos(math.radians(path.heading_deg)), math.sin(math.radians(path.heading_deg))
+        local = [(0.0, 0.0)]
+        for k in range(1, steps + 1):
+            local += [(k * path.step_length_m, (k - 1) * path.step_width_m)]
+            local += [(k * path.step_length_m, k * path.step_width_m)]
+        points = [(x * c - y * s, x * s + y * c) for x, y in local]
+        loop, radius = False, path.corner_radius_m
+    else:
+        return None
+    return {
+        "points": [
+            list(broadcast.to_rover_frame(x - broadcast.origin_m[0], y - broadcast.origin_m[1]))
+            for x, y in points
+        ],
+        "loop": loop,
+        "corner_radius_m": radius,
+        "straight_max_lateral_mps2": landing.straight_max_lateral_mps2,
+        "straight_max_yaw_rate_dps": landing.straight_max_yaw_rate_dps,
     }

@@ -74,6 +74,7 @@ from emulator.hil_configs import (
     HilLog,
     companion_tables,
     daemon_tables,
+    route_table,
     toml_text,
 )
 from emulator.hil_processes import RESTART_AFTER_S, ChildProcesses, HilError
@@ -405,6 +406,7 @@ class HilRun:
                         [*to_uav_ports, ear_port],
                         self.keys,
                         state_file=self.workdir / "rover-state.json",
+                        route=route_table(scenario, self.rover_broadcast),
                     )
                 )
             )

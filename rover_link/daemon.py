@@ -52,9 +52,11 @@ from rover_link.daemon_config import (
     RoverSettings,
     check_config,
     load_config,
+    route_path,
 )
 from rover_link.key_files import generate
 from rover_link.messages import RoverState, UavStatus
+from rover_link.route_tracker import RouteTracker, TrackerSettings
 from rover_link.rover_sources import RoverSource, open_rover_source
 from rover_link.systemd_health import LOG_LEVELS, ServiceHealth, configure_logging
 from rover_link.transports.base import Transport, TransportError, transport_class
@@ -73,6 +75,16 @@ __all__ = ["check_config", "main", "run_daemon"]
 Clock = Callable[[], float]
 SourceOpener = Callable[[RoverSettings, Clock], Awaitable[RoverSource]]
 LOOPS = ("hear-uavs", "follow-rover", "broadcast")
+
+
+def route_tracker(config: DaemonConfig) -> RouteTracker | None:
+    """The rover's place on its ``[route]``, where the policy uses it ("route"): other
+    policies send no window, so their UAVs land as they always did."""
+    route = config.route
+    if route is None or config.landing.policy != "route":
+        return None
+    settings = TrackerSettings(max_off_route_m=route.max_off_route_m)
+    return RouteTracker(route_path(route), route.bounds, settings)
 
 
 class _Shell:
@@ -102,6 +114,7 @@ class _Shell:
         now = asyncio.get_running_loop().time()
         self._came_round_s = dict.fromkeys(LOOPS, now)
         self._stalled: tuple[str, ...] = ()
+        self.route = route_tracker(config)
 
     def _came_round(self, name: str) -> None:
         """A loop finished one turn (on the event loop's clock: liveness, not the caller's)."""
@@ -168,7 +181,8 @@ class _Shell:
             self._came_round("follow-rover")
             state = await self.source.next_state(RECV_POLL_S)
             if state is not None:
-                self.coordinator.on_rover_state(state, self.clock())
+                window = None if self.route is None else self.route.window(state)
+                self.coordinator.on_rover_state(state, self.clock(), window)
 
     async def broadcast(self) -> None:
         loop = asyncio.get_running_loop()

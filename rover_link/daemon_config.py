@@ -9,6 +9,7 @@ module reads the file, the environment or the key file.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +18,7 @@ from typing import Any
 from rover_link.codec import MAX_QUEUE_IDS, MAX_UAV_ID
 from rover_link.config_table import FILE_KEY, ConfigError, ConfigTable, read_toml
 from rover_link.landing_policy import LANDING_POLICIES, SafetyThresholds
+from rover_link.landing_window import StraightBounds
 from rover_link.link_config import (
     LINK_TRANSPORTS,
     MAX_LINK_AGE_S,
@@ -26,6 +28,7 @@ from rover_link.link_config import (
     link_settings,
 )
 from rover_link.link_security import ROVER_ID, LinkKeys
+from rover_link.route_geometry import PathGeometry, looped_waypoint_path, open_waypoint_path
 from rover_link.transports.udp_radio import UdpSettings
 
 __all__ = [
@@ -78,6 +81,21 @@ class QueueSettings:
     """Where the schedule survives a restart (the unit's StateDirectory); None: not kept."""
 
 
+MAX_ROUTE_POINTS = 1000
+
+
+@dataclass(frozen=True)
+class RouteSettings:
+    """``[route]``: the rover's planned route in its own local frame (the frame of the
+    states its source gives), for the landing window of policy "route"."""
+
+    points: tuple[tuple[float, float], ...]
+    loop: bool
+    corner_radius_m: float
+    bounds: StraightBounds
+    max_off_route_m: float
+
+
 @dataclass(frozen=True)
 class ControlSettings:
     """``[control]``: the operator's local socket (``rover-link engage``); None: no socket."""
@@ -94,6 +112,7 @@ class DaemonConfig:
     rate_hz: float
     source_path: str
     control: ControlSettings = ControlSettings()
+    route: RouteSettings | None = None
 
 
 def _rover(t: ConfigTable, config_dir: Path) -> RoverSettings:
@@ -146,13 +165,57 @@ def _landing(t: ConfigTable) -> SafetyThresholds:
         heading_tolerance_deg=t.number(
             "heading_tolerance_deg", defaults.heading_tolerance_deg, 0.0, high=180.0
         ),
-        # "route" needs the rover's route to compute a landing window; the daemon has no
-        # route source yet, so it broadcasts no window and "route" acts as "straight-only"
-        # (README, Landing policy). The key is read so a field config is ready for one.
+        # "route" needs the rover's route ([route]) for its landing window; without one
+        # no window goes out and "route" acts as "straight-only" (README, Landing policy).
         min_window_s=t.number("min_window_s", defaults.min_window_s, 0.0, high=600.0),
     )
     t.close(())
     return thresholds
+
+
+def _route(t: ConfigTable) -> RouteSettings | None:
+    """The route, if the table is there; a route the geometry refuses names ``route.points``."""
+    if not t.data:
+        t.close(())
+        return None
+    raw = t.get("points", True)
+    points: list[tuple[float, float]] = []
+    good = isinstance(raw, list) and 2 <= len(raw) <= MAX_ROUTE_POINTS
+    for p in raw if isinstance(raw, list) else []:
+        pair = isinstance(p, list) and len(p) == 2
+        pair = pair and all(isinstance(v, int | float) and not isinstance(v, bool) for v in p)
+        if not pair or not all(math.isfinite(v) and abs(v) <= 1e5 for v in p):
+            good = False
+            break
+        points.append((float(p[0]), float(p[1])))
+    if not good:
+        expected = f"a list of 2 to {MAX_ROUTE_POINTS} [x, y] points (m) within ±1e5"
+        t.error("points", expected, raw)
+    defaults = StraightBounds()
+    lateral = t.number("straight_max_lateral_mps2", defaults.max_lateral_mps2, 0.0, True, 50.0)
+    yaw_rate = t.number("straight_max_yaw_rate_dps", defaults.max_yaw_rate_dps, 0.0, True, 360.0)
+    valid = all(math.isfinite(v) and v > 0 for v in (lateral, yaw_rate))
+    settings = RouteSettings(
+        points=tuple(points),
+        loop=t.flag("loop", False),
+        corner_radius_m=t.number("corner_radius_m", 1.0, 0.0, low_open=True, high=1e4),
+        bounds=StraightBounds(lateral, yaw_rate) if valid else defaults,
+        max_off_route_m=t.number("max_off_route_m", 5.0, 0.0, low_open=True, high=1000.0),
+    )
+    t.close(())
+    if good:
+        try:
+            route_path(settings)
+        except ValueError as exc:
+            t.error("points", f"a route that can be driven ({exc})", raw)
+    return settings
+
+
+def route_path(route: RouteSettings) -> PathGeometry:
+    """The geometry of a configured route (``rover_link.route_geometry``)."""
+    if route.loop:
+        return looped_waypoint_path(route.points, route.corner_radius_m)
+    return open_waypoint_path(route.points, route.corner_radius_m)
 
 
 def _queue(t: ConfigTable, config_dir: Path) -> QueueSettings:
@@ -184,6 +247,7 @@ def parse_config(data: Mapping[str, Any], source: str, config_dir: Path) -> Daem
     link = link_settings(top.table("link"), config_dir, ROVER_ID, queue.uav_ids)
     rover = _rover(top.table("rover"), config_dir)
     landing = _landing(top.table("landing", required=False))
+    route = _route(top.table("route", required=False))
     broadcast = top.table("broadcast", required=False)
     rate_hz = broadcast.number("rate_hz", 10.0, 0.0, low_open=True, high=100.0)
     broadcast.close(())
@@ -203,7 +267,7 @@ def parse_config(data: Mapping[str, Any], source: str, config_dir: Path) -> Daem
         top.error("rover.bind", "an address other than link.bind", f"{link.settings.bind}")
     if errors:
         raise ConfigError(errors)
-    return DaemonConfig(rover, landing, queue, link, rate_hz, source, control)
+    return DaemonConfig(rover, landing, queue, link, rate_hz, source, control, route)
 
 
 def load_config(path: str | Path) -> DaemonConfig:
