@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 
 from rover_link import daemon
+from rover_link.codec import RoverLinkCodec
 from rover_link.daemon_config import RoverSettings, load_config
 from rover_link.messages import RoverState
 from rover_link.rover_sources import RoverSource
@@ -324,7 +325,7 @@ def test_an_unreadable_schedule_is_set_aside_and_the_daemon_starts_afresh(tmp_pa
 def test_the_route_policy_is_accepted_and_without_a_route_acts_as_straight_only(
     tmp_path: Path,
 ) -> None:
-    """The daemon has no route source yet (README, Landing policy): no window goes out."""
+    """Without [route] (README, Landing policy) no window goes out."""
     from rover_link.coordinator import RoverCoordinator
     from rover_link.messages import RoverState
 
@@ -341,3 +342,53 @@ def test_the_route_policy_is_accepted_and_without_a_route_acts_as_straight_only(
     coordinator.on_rover_state(turning, 0.0)
     flag = coordinator.tick(0.0)
     assert flag.window is None and not flag.safe
+
+
+class RouteSource(RoverSource):
+    """A rover driving its first leg, 30 m along x at 5 m/s, as its source reports it."""
+
+    def __init__(self) -> None:
+        self.t_s = 0.0
+
+    async def next_state(self, timeout_s: float) -> RoverState | None:
+        await asyncio.sleep(0.02)
+        self.t_s += 0.02
+        x = 5.0 * self.t_s
+        return RoverState(self.t_s, (x, 0.0, 0.4), (5.0, 0.0, 0.0), (0, 0, 0), 0.0, 0.0)
+
+    async def close(self) -> None:
+        pass
+
+
+@pytest.mark.asyncio
+async def test_the_daemon_broadcasts_the_window_of_its_configured_route(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = _emulator_config(tmp_path, 9)
+    text = path.read_text().replace('policy = "always"', 'policy = "route"', 1)
+    path.write_text(text + "\n[route]\npoints = [[0, 0], [30, 0], [30, 10], [60, 10]]\n")
+    config = load_config(path)
+    sent: list = []
+    encode = RoverLinkCodec.encode_flag
+
+    def spy(self: RoverLinkCodec, flag):  # type: ignore[no-untyped-def]
+        sent.append(flag)
+        return encode(self, flag)
+
+    monkeypatch.setattr(RoverLinkCodec, "encode_flag", spy)
+
+    async def open_source(settings: RoverSettings, clock: object) -> RoverSource:
+        return RouteSource()
+
+    stop = asyncio.Event()
+    runner = asyncio.create_task(daemon.run_daemon(config, stop, open_source=open_source))
+    try:
+        await asyncio.sleep(1.5)
+    finally:
+        stop.set()
+        await asyncio.wait_for(runner, 10.0)
+    windows = [f.window for f in sent if f.window is not None]
+    assert windows, "no window went out"
+    # 30 m leg, 1 m corner radius: 29 m of straight from x = 0, at 5 m/s.
+    assert all(0.0 < w.straight_left_s < 29.0 / 5.0 + 0.2 for w in windows)
+    assert windows[-1].straight_left_s < windows[0].straight_left_s
