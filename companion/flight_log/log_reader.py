@@ -40,8 +40,18 @@ from companion.flight_log.topics import CONFIG, KIND_TYPES, Channel
 # What a crash-cut tail looks like to the mcap stream reader.
 _CUT_TAIL = (McapError, struct.error, ValueError, zstandard.ZstdError)
 # What a damaged record looks like once read (issue 13: bytes flipped or cut in the middle of
-# a file whose summary survived): its payload does not decode. Replay stops there.
-_DAMAGED = (*_CUT_TAIL, KeyError, IndexError, TypeError, UnicodeDecodeError, EOFError)
+# a file whose summary survived): its payload does not decode. Replay stops there. A length
+# field flipped to a huge value makes mcap ask for more bytes than an index holds (OverflowError,
+# found by tests/test_fuzz_inputs.py once the flag's record grew its ``window``).
+_DAMAGED = (
+    *_CUT_TAIL,
+    KeyError,
+    IndexError,
+    TypeError,
+    UnicodeDecodeError,
+    EOFError,
+    OverflowError,
+)
 _SEGMENT_STEM = re.compile(r"^(?P<base>.*)_(?P<index>\d{3})$")
 RawMessage = tuple[McapSchema | None, McapChannel, Message]
 
