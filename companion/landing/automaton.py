@@ -79,26 +79,35 @@ class AutomatonConfig:
     bounce off the pad at the contact is not a climb."""
     window_floor_m: float = 1.0
     """With a known landing window: below this a descent needs the window to cover it."""
-    window_start_margin_s: float = 1.0
-    """Straight road beyond the modelled descent a start needs: the descent behind the
-    cone (it sinks only as the UAV closes in), the rest on the pad, a late flag."""
+    window_on_pad_s: float = 0.5
+    """After the touchdown the motors spool down (``PipelineConfig.spool_down_s``, 1 s)
+    while the pad carries the UAV: the road must stay straight for the first of it too.
+    Found by the campaign's staircase (5 m/s, 2 m/s gusts, seed 17): a touchdown 0.4 s
+    before a corner met the pad turning under the spooling-down UAV at 1.26 m/s
+    (hard_landing). The whole second cost a third of the landings at 5 m/s (4 s legs)."""
+    window_start_margin_s: float = 0.5
+    """Straight road beyond that a start needs: the descent behind the cone (it sinks
+    only as the UAV closes in), a late flag."""
     window_touchdown_mps: float = 0.35
     window_speed_per_height_per_s: float = 0.35
     """The descent's speed law, as the controller's vertical reference flies it
     (``companion.control.vertical_reference.DescentLimits``; the pipeline copies them)."""
+    window_go_around_s: float = 1.0
+    """With a known window, how long a go-around climbs before a descent may start again."""
     window_hold_height_m: float = 1.0
     """The lowest a cleared UAV waits out a corner (``CloseTrack.min_height_m``)."""
     no_window_abort_s: float = 20.0
 
 
 def descent_time_s(height_m: float, cfg: AutomatonConfig) -> float:
-    """Seconds from ``height_m`` to the pad at the vertical reference's speed law.
+    """Seconds from ``height_m`` to the pad at the vertical reference's speed law, and the
+    spool-down on it (``window_on_pad_s``): the straight road a landing from there needs.
 
     dh/dt = −(v₀ + k·h) integrates to t = ln(1 + k·h/v₀)/k; its 2 m/s cap is ignored,
-    which only overestimates (from 1 m: 1.98 s).
+    which only overestimates (from 1 m: 1.98 s, 2.98 s with the spool-down).
     """
     v0, k = cfg.window_touchdown_mps, cfg.window_speed_per_height_per_s
-    return math.log1p(k * max(0.0, height_m) / v0) / k
+    return math.log1p(k * max(0.0, height_m) / v0) / k + cfg.window_on_pad_s
 
 
 def _since(started_s: float | None, active: bool, t_s: float) -> float | None:
@@ -124,6 +133,7 @@ class LandingAutomaton:
         self._no_window_since_s: float | None = None
         self._longest_window_s = 0.0
         self.window_go_arounds = 0
+        self._went_around_s: float | None = None
         self.window_note = ""
         """Why a UAV with a known window is still waiting, for a result that did not land."""
         self.abort_reason = ""
@@ -164,7 +174,7 @@ class LandingAutomaton:
             fresh = estimate is not None and estimate.fix_age_s <= cfg.resume_fix_age_s
             if self.cleared_to_land(flag) and tracking and fresh and may_descend:
                 height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
-                if self._window_allows_start(flag, height):
+                if self._window_allows_start(flag, height, t_s):
                     return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
         elif mode is FlightMode.LAND:
             height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
@@ -179,12 +189,15 @@ class LandingAutomaton:
                 )
                 return self._switch(t_s, FlightMode.LANDED, reason)
             if self._missing_the_pad(telemetry, estimate, height):
+                if flag is not None and flag.window is not None:
+                    self._went_around_s = t_s
                 return self._switch(t_s, FlightMode.HOVER_TRACK, "abort: missing the pad")
             stale = estimate is None or estimate.fix_age_s > cfg.lost_in_land_s
             if stale and height > cfg.final_height_m:
                 return self._switch(t_s, FlightMode.HOVER_TRACK, "abort: target lost")
             if self._window_closing(flag, height):
                 self.window_go_arounds += 1
+                self._went_around_s = t_s
                 return self._switch(
                     t_s, FlightMode.HOVER_TRACK, "abort: the straight road ends before the descent"
                 )
@@ -206,7 +219,7 @@ class LandingAutomaton:
                 return self._switch(t_s, FlightMode.TAKEOFF, "waited on the pad")
         return None
 
-    def _window_allows_start(self, flag: LandingFlag | None, height_m: float) -> bool:
+    def _window_allows_start(self, flag: LandingFlag | None, height_m: float, t_s: float) -> bool:
         """May a descent start from ``height_m``? Always without a window, and above the
         floor (with half a metre's hysteresis, so a UAV held at the floor does not
         start and stop every cycle); low, only where the straight road left covers it."""
@@ -214,11 +227,19 @@ class LandingAutomaton:
         cfg = self.config
         if window is None or height_m > cfg.window_floor_m + 0.5:
             return True
+        went_around = self._went_around_s
+        if went_around is not None and t_s - went_around < cfg.window_go_around_s:
+            # A go-around is flown for a while before the next start: straight back into
+            # LAND a cycle later, a UAV sinking 0.5 m behind the pad met the rover's body
+            # there (the campaign's staircase, 5 m/s, 2 m/s gusts, seed 8).
+            self.window_note = f"at {t_s:.1f} s: climbing back to the close track after a go-around"
+            return False
         need = descent_time_s(height_m, cfg) + cfg.window_start_margin_s
         if window.straight_left_s >= need:
             return True
         self.window_note = (
-            f"waiting close for a straight stretch: {window.straight_left_s:.1f} s left, "
+            f"at {t_s:.1f} s: waiting close for a straight stretch: "
+            f"{window.straight_left_s:.1f} s left, "
             f"{need:.1f} s needed from {height_m:.1f} m; the next, "
             f"{window.next_straight_s:.1f} s long, in {window.next_straight_in_s:.1f} s"
         )

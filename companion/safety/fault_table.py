@@ -226,9 +226,10 @@ FAULT_TABLE: tuple[Rule, ...] = (
         Condition.LANDING_WINDOW_CLOSING,
         Action.ABORT_DESCENT,
         "with a known landing window, between commit_height_m (0.5 m) and window_floor_m "
-        "(1.5 m), the straight road left shorter than the descent still needs: go around "
-        "to the close track, wait there through the corner; a start down there needs "
-        "window_start_margin_s (1 s) on top",
+        "(1 m), the straight road left shorter than the rest of the descent and "
+        "window_on_pad_s (0.5 s) on the pad: go around to the close track for "
+        "window_go_around_s (1 s), wait there through the corner; a start down there "
+        "needs window_start_margin_s (0.5 s) on top",
         "landing.automaton",
     ),
     Rule(
