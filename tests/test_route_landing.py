@@ -21,7 +21,9 @@ from emulator.scenario_loader import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = load_scenario(REPO / "scenarios/field-staircase-5mps-route.toml")
-SEEDS = range(6)
+SEEDS = range(3)
+"""Seeds 0-5 were flown when this was built (docs/campaigns.md; the campaign flies 21);
+CI flies 0-2, to keep its 20 minutes (these run with the real-time tests, alone)."""
 
 
 def _at(speed_mps: float, seed: int, max_time_s: float | None = None):

@@ -203,6 +203,14 @@ class LandingAutomaton:
                 )
             if not self.cleared_to_land(flag) and height > self.config.commit_height_m:
                 reason = "rover: unsafe" if flag is not None and not flag.safe else "not cleared"
+                if flag is not None and flag.window is not None and not flag.safe:
+                    # Each leg too short to bring it down from up here: say so, for a
+                    # result that ends without a landing (the staircase at 6 m/s).
+                    self.window_note = (
+                        f"at {t_s:.1f} s: the straight stretch ended with the descent "
+                        f"{height:.1f} m up; the next, {flag.window.next_straight_s:.1f} s "
+                        f"long, in {flag.window.next_straight_in_s:.1f} s"
+                    )
                 return self._switch(t_s, FlightMode.HOVER_TRACK, f"abort: {reason}")
         elif mode is FlightMode.LANDED:
             if self._landed_at_s is None and telemetry.landed:
