@@ -231,12 +231,10 @@ def outline_centre_on_ground(g: np.ndarray, outline_px: np.ndarray) -> tuple[flo
     """
     if len(outline_px) < 3:
         return None
-    ones = np.ones((len(outline_px), 1))
-    mapped = np.hstack([outline_px, ones]) @ g.T
-    w = mapped[:, 2]
-    if np.any(w <= 0.0) if w[0] > 0.0 else np.any(w >= 0.0):
+    ground = map_points_to_ground(g, outline_px)
+    if ground is None:
         return None  # some vertex is at or beyond the horizon: no bounded polygon
-    x, y = mapped[:, 0] / w, mapped[:, 1] / w
+    x, y = ground[:, 0], ground[:, 1]
     xn, yn = np.roll(x, -1), np.roll(y, -1)
     cross = x * yn - xn * y
     area2 = float(cross.sum())

@@ -292,7 +292,8 @@ class VisionEstimator:
         pose = self.history.at(capture_t_s)
         intrinsics = self.config.camera.intrinsics
         gate = self.config.size_gate
-        sized = gate is not None and detection.area_px > 0.0
+        # A cut disc's area says nothing of its size: no lens area scale for it.
+        sized = gate is not None and detection.area_px > 0.0 and not detection.clipped
         vertices = None
         if detection.outline_px:
             vertices = np.asarray(detection.outline_px, dtype=float).reshape(-1, 2)
