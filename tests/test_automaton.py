@@ -1,5 +1,7 @@
 """The per-UAV automaton of Fig. 5a: land only when safe and cleared, abort when either drops."""
 
+import numpy as np
+
 from companion.landing.automaton import AutomatonConfig, LandingAutomaton
 from companion.messages import FlightMode, LandingFlag, TargetEstimate, VehicleTelemetry
 from companion.safety.fault_table import Condition
@@ -227,3 +229,29 @@ def test_a_uav_that_has_stopped_sinking_is_not_lifted_off_the_pad_edge():
 def _with_flag(pair):
     telemetry, estimate = pair
     return telemetry, _flag(telemetry.t_s), estimate
+
+
+def test_a_uav_on_the_pad_with_the_autopilots_velocity_noise_is_resting():
+    """SPEC §5.6's velocity: 0.05 m/s white and as much bias. Sample by sample, a UAV
+    standing on the pad read below −0.1 m/s every few cycles and never rested (the field
+    campaign's staircase at 5 m/s, seed 10, slid off as a corner came); low-passed, it does."""
+    rng = np.random.default_rng(3)
+    a = _descending(AutomatonConfig(touch_height_m=0.3, touch_rest_s=0.2))
+    rested_at = None
+    for i in range(100):
+        t = 1.0 + 0.02 * i
+        telemetry, estimate = _low(t, 0.03, -0.05 + rng.normal(0.0, 0.05))
+        if a.update(telemetry, _flag(t), estimate) is not None:
+            rested_at = t
+            break
+    assert a.mode is FlightMode.LANDED and rested_at is not None and rested_at < 1.5
+
+
+def test_a_descent_at_the_touchdown_speed_with_the_same_noise_is_not_resting():
+    rng = np.random.default_rng(4)
+    a = _descending(AutomatonConfig(touch_height_m=0.3, touch_rest_s=0.2))
+    for i in range(100):
+        t = 1.0 + 0.02 * i
+        telemetry, estimate = _low(t, 0.25, -0.35 + rng.normal(0.0, 0.05))
+        assert a.update(telemetry, _flag(t), estimate) is None
+    assert a.mode is FlightMode.LAND

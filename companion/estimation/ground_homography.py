@@ -221,6 +221,23 @@ def map_points_to_ground(g: np.ndarray, points_px: np.ndarray) -> np.ndarray | N
     return mapped[:, :2] / w[:, None]
 
 
+def _outline_on_ground(
+    g: np.ndarray, outline_px: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """The polygon's ground vertices (x, y), the shoelace terms and twice its signed area."""
+    if len(outline_px) < 3:
+        return None
+    ground = map_points_to_ground(g, outline_px)
+    if ground is None:
+        return None  # some vertex is at or beyond the horizon: no bounded polygon
+    x, y = ground[:, 0], ground[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    area2 = float(cross.sum())
+    if abs(area2) < 1e-12:
+        return None
+    return x, y, cross, area2
+
+
 def outline_centre_on_ground(g: np.ndarray, outline_px: np.ndarray) -> tuple[float, float] | None:
     """The area centroid, on the ground, of an image polygon (N×2 pinhole pixels) under G.
 
@@ -229,20 +246,25 @@ def outline_centre_on_ground(g: np.ndarray, outline_px: np.ndarray) -> tuple[flo
     the near half look larger: a bias toward the UAV that grew to 0.15 m in the last
     metre of a descent). None when the polygon is degenerate or crosses the horizon.
     """
-    if len(outline_px) < 3:
+    polygon = _outline_on_ground(g, outline_px)
+    if polygon is None:
         return None
-    ground = map_points_to_ground(g, outline_px)
-    if ground is None:
-        return None  # some vertex is at or beyond the horizon: no bounded polygon
-    x, y = ground[:, 0], ground[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cross = x * yn - xn * y
-    area2 = float(cross.sum())
-    if abs(area2) < 1e-12:
-        return None
-    return float(((x + xn) * cross).sum() / (3.0 * area2)), float(
-        ((y + yn) * cross).sum() / (3.0 * area2)
+    x, y, cross, area2 = polygon
+    return float(((x + np.roll(x, -1)) * cross).sum() / (3.0 * area2)), float(
+        ((y + np.roll(y, -1)) * cross).sum() / (3.0 * area2)
     )
+
+
+def outline_area_on_ground(g: np.ndarray, outline_px: np.ndarray) -> float | None:
+    """The ground area (m²) of an image polygon under G: exact for a flat shape at any size.
+
+    The area a blob's pixel count and the Jacobian at its centroid give is a
+    first-order one, good while the blob is small against the perspective's
+    curvature (3 % small at 50-80 px of radius, 12 % beyond 100: ``HeightBiasTuning``).
+    Mapping the outline's vertices has no such limit.
+    """
+    polygon = _outline_on_ground(g, outline_px)
+    return None if polygon is None else 0.5 * abs(polygon[3])
 
 
 def ground_jacobian(g: np.ndarray, u_px: float, v_px: float) -> np.ndarray:

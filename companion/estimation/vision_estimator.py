@@ -49,6 +49,7 @@ from companion.estimation.ground_homography import (
     ground_jacobian,
     map_points_to_ground,
     map_to_ground,
+    outline_area_on_ground,
     outline_centre_on_ground,
 )
 from companion.estimation.height_bias import HeightBiasFilter, HeightBiasTuning, SmoothedHeight
@@ -232,6 +233,8 @@ class GroundFix:
     detection: Detection | None = None
     area_ratio: float = 1.0
     """The blob's ground area over the pad disc's (1 when unknown)."""
+    outline_sized: bool = False
+    """``area_ratio`` is the outline's exact ground area, not the Jacobian's first-order one."""
 
 
 class VisionEstimator:
@@ -251,6 +254,9 @@ class VisionEstimator:
         self._last_t_s: float | None = None
         self.height_bias = HeightBiasFilter(config.height_bias)
         self.smoothed_height = SmoothedHeight(config.height_smoothing_s)
+        self.telemetry: VehicleTelemetry | None = None
+        """The last cycle's telemetry as the estimator uses it (its height smoothed): what
+        an estimate made later in the cycle (``CooperativeEstimator``) must be made from."""
 
     def _new_filter(self) -> TargetKalman:
         """The paper's filter when the rover's state is known, else one that learns its motion."""
@@ -271,6 +277,7 @@ class VisionEstimator:
         self._last_t_s = None
         self.height_bias = HeightBiasFilter(self.config.height_bias)
         self.smoothed_height = SmoothedHeight(self.config.height_smoothing_s)
+        self.telemetry = None
 
     @property
     def covariance(self) -> np.ndarray:
@@ -309,16 +316,28 @@ class VisionEstimator:
         cov = pixel_var * (jac @ jac.T) + floor2 * np.eye(2)
         if detection.clipped:
             return self._clipped_fix(detection, outline, g, cov, capture_t_s, pose, height)
-        ratio = 1.0
+        ratio, outline_sized = 1.0, False
         if gate is not None and sized:
             disc_px = gate.disc_area_px(detection.area_px)
             ratio = ground_area_m2(disc_px, jac, lens) / gate.pad_area_m2
+            if outline is not None and self._beyond_first_order(detection.area_px):
+                area = outline_area_on_ground(g, outline)
+                if area is not None:
+                    ratio, outline_sized = area / gate.pad_area_m2, True
         xy = None
         if outline is not None:
             xy = outline_centre_on_ground(g, outline)
         if xy is None:
             xy = map_to_ground(g, u, v)
-        return GroundFix(capture_t_s, xy, cov, pose, detection, ratio)
+        return GroundFix(capture_t_s, xy, cov, pose, detection, ratio, outline_sized)
+
+    def _beyond_first_order(self, area_px: float) -> bool:
+        """A blob too large for the Jacobian's area (``HeightBiasTuning.max_radius_px``): the
+        last metre over the pad, where the baro's drift still moves and nothing else measured
+        it (the field campaign: 0.2 m in 1.5 s, a height read 25 % low, and with it the pad's
+        offset, since the homography scales with the height: touchdowns 0.5 m off)."""
+        tuning = self.config.height_bias
+        return tuning is not None and math.sqrt(area_px / math.pi) > tuning.max_radius_px
 
     def _clipped_fix(
         self,
@@ -449,6 +468,14 @@ class VisionEstimator:
             scale = math.sqrt(fix.area_ratio)
             self.height_bias.update_from_scale(fix.t_s, reported, scale, rules.radius_relative_std)
             return
+        if fix.outline_sized:
+            # Beyond the Jacobian's range the outline's ground area is exact; its error is
+            # the edge's, as for any blob (``HeightBiasTuning.area_edge_px``).
+            tuning = self.height_bias.tuning
+            radius_px = math.sqrt(fix.detection.area_px / math.pi)
+            sigma = tuning.area_edge_px / radius_px + tuning.relative_floor
+            self.height_bias.update_from_scale(fix.t_s, reported, math.sqrt(fix.area_ratio), sigma)
+            return
         self.height_bias.update(fix.t_s, reported, fix.area_ratio, fix.detection.area_px)
 
     def _track_heading(self) -> None:
@@ -470,6 +497,7 @@ class VisionEstimator:
             x, y, z = telemetry.position_m
             z = self.smoothed_height.update(telemetry.t_s, z, telemetry.velocity_mps[2])
             telemetry = replace(telemetry, position_m=(x, y, z))
+        self.telemetry = telemetry
         self.history.append(telemetry)
         if frame is not None:
             fix = self._detect(frame, frame.t_s - self.config.capture_latency_s)

@@ -69,6 +69,12 @@ class AutomatonConfig:
     """Below this estimated height, a descent that has stopped is resting on the pad."""
     touch_rest_mps: float = 0.1
     touch_rest_s: float = 0.2
+    touch_rest_filter_s: float = 0.1
+    """The vertical speed the rest test reads is low-passed with this time constant. The
+    autopilot's velocity has 0.05 m/s of white noise and as much bias (SPEC §5.6): sample by
+    sample, a UAV standing on the pad read below −0.1 m/s every few cycles, the 0.2 s never
+    passed, and it flew on against the pad until a corner slid it off (the field campaign's
+    staircase at 5 m/s, seed 10)."""
     miss_radius_m: float = 0.45
     """Low in the descent, the pad predicted farther than this: go around (the pad is 1 m²)."""
     miss_lookahead_s: float = 0.3
@@ -130,6 +136,8 @@ class LandingAutomaton:
         self._started_s: float | None = None
         self._rest_since_s: float | None = None
         self._rise_since_s: float | None = None
+        self._vz_mps: float | None = None
+        self._vz_t_s = 0.0
         self._no_window_since_s: float | None = None
         self._longest_window_s = 0.0
         self.window_go_arounds = 0
@@ -162,6 +170,7 @@ class LandingAutomaton:
         """
         t_s, mode = telemetry.t_s, self.mode
         cfg = self.config
+        self._filter_vz(t_s, telemetry.velocity_mps[2])
         if self._started_s is None:
             self._started_s = t_s
         tracking = estimate is not None and (estimate.valid or estimate.rover_held)
@@ -178,7 +187,7 @@ class LandingAutomaton:
                     return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
         elif mode is FlightMode.LAND:
             height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
-            resting = self._resting(t_s, telemetry, height)
+            resting = self._resting(t_s, height)
             if telemetry.landed or resting:
                 # The wait on the pad counts from PX4's own land detector: until it
                 # speaks the vehicle is armed and flying as PX4 sees it (it disarms
@@ -279,7 +288,16 @@ class LandingAutomaton:
         current = window.straight_left_s if flag is not None and flag.safe else 0.0
         return max(current, window.next_straight_s)
 
-    def _resting(self, t_s: float, telemetry: VehicleTelemetry, height_m: float) -> bool:
+    def _filter_vz(self, t_s: float, vz_mps: float) -> None:
+        """The low-passed vertical speed of ``touch_rest_filter_s``."""
+        if self._vz_mps is None or t_s <= self._vz_t_s:
+            self._vz_mps, self._vz_t_s = vz_mps, t_s
+            return
+        alpha = min(1.0, (t_s - self._vz_t_s) / self.config.touch_rest_filter_s)
+        self._vz_mps += alpha * (vz_mps - self._vz_mps)
+        self._vz_t_s = t_s
+
+    def _resting(self, t_s: float, height_m: float) -> bool:
         """The descent has stopped low over the pad: the UAV rests on it, spool down.
 
         PX4's land detector takes about a second (LNDMC_TRIG_TIME) to say so; until
@@ -295,7 +313,8 @@ class LandingAutomaton:
         and the cure is not descending into such a turn (issue 15.4).
         """
         cfg = self.config
-        stopped = height_m < cfg.touch_height_m and telemetry.velocity_mps[2] > -cfg.touch_rest_mps
+        vz = self._vz_mps if self._vz_mps is not None else 0.0
+        stopped = height_m < cfg.touch_height_m and vz > -cfg.touch_rest_mps
         self._rest_since_s = _since(self._rest_since_s, stopped, t_s)
         return self._rest_since_s is not None and t_s - self._rest_since_s >= cfg.touch_rest_s
 

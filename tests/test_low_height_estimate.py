@@ -1,0 +1,103 @@
+"""The last metre over the pad: the height the estimate and the controller work from.
+
+Found by the field campaign's unsafe runs (docs/campaigns.md): touchdowns 0.5 m off
+the pad's centre and 0.8-0.9 m/s into it. The baro had drifted 0.2 m in the last
+1.5 s, after the pad had grown too large for the height-bias filter; the homography
+scales with the height, so the pad's offset read 25 % short as well; and a height read
+0.2 m low makes the ground-effect compensation take a quarter of the thrust away. Every
+estimate a broadcast refreshed also carried the raw baro height, not the smoothed one.
+Rendered frames (the emulator's renderer, real OpenCV) where a camera is involved.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion.estimation.camera_geometry import Attitude, CameraIntrinsics, MountedCamera
+from companion.estimation.cooperative_estimator import CooperativeEstimator
+from companion.estimation.ground_homography import ground_homography, outline_area_on_ground
+from companion.estimation.vision_estimator import VisionEstimator, VisionEstimatorConfig
+from companion.messages import RoverState, VehicleTelemetry
+from companion.sensing.red_target_detector import RedTargetDetector
+from emulator.camera_renderer import TARGET_DIAMETER_M, CameraRenderer
+from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec, StraightPath
+
+CAMERA = CameraSpec()
+ROVER = RoverSpec(path=StraightPath())
+PAD_TOP = ROVER.pad_height_m
+PAD_AREA = math.pi * (TARGET_DIAMETER_M / 2.0) ** 2
+
+
+def _camera() -> MountedCamera:
+    intrinsics = CameraIntrinsics(CAMERA.width_px, CAMERA.height_px, CAMERA.hfov_deg)
+    return MountedCamera(intrinsics, CAMERA.tilt_deg)
+
+
+def _frame(height_m: float, ahead_m: float, t_s: float = 0.0):
+    uav = np.array([0.0, 0.0, PAD_TOP + height_m])
+    rover = RoverState(t_s, (ahead_m, 0.0, PAD_TOP), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    renderer = CameraRenderer(CAMERA, DisturbanceSpec(), ROVER, np.random.default_rng(1))
+    return renderer.render(t_s, uav, 0.0, 0.0, 0.0, rover)
+
+
+def _telemetry(t_s: float, reported_height_m: float, vz: float = 0.0) -> VehicleTelemetry:
+    return VehicleTelemetry(t_s, (0.0, 0.0, PAD_TOP + reported_height_m), (0.0, 0.0, vz), 0, 0, 0)
+
+
+def test_an_outline_maps_to_its_exact_ground_area_at_any_size():
+    """A disc's outline projected into the camera and mapped back: the disc's area."""
+    camera, height = _camera(), 0.5
+    g = ground_homography(height, Attitude(0.0, 0.0, 0.0), camera, (320.0, 400.0))
+    assert g is not None
+    inverse = np.linalg.inv(g)
+    angles = np.linspace(0.0, 2.0 * math.pi, 200, endpoint=False)
+    ring = np.column_stack([0.45 + 0.25 * np.cos(angles), 0.25 * np.sin(angles), np.ones(200)])
+    pixels = ring @ inverse.T
+    pixels = pixels[:, :2] / pixels[:, 2:]
+    area = outline_area_on_ground(g, pixels)
+    assert area == pytest.approx(PAD_AREA, rel=1e-3)
+    assert np.ptp(pixels[:, 0]) > 150.0  # a blob far past the Jacobian's 60 px of radius
+
+
+@pytest.mark.parametrize("reported_error_m", [-0.15, 0.15])
+def test_the_pad_close_under_the_uav_still_measures_the_baros_error(reported_error_m):
+    """0.6 m over the pad the disc is 100+ px across; the baro reads 0.15 m off. The outline's
+    ground area says so, and the height-bias filter learns it (it stopped at 60 px before)."""
+    true_height, ahead = 0.6, 0.5
+    config = VisionEstimatorConfig(camera=_camera(), pad_height_m=PAD_TOP, height_smoothing_s=0.0)
+    estimator = VisionEstimator(config, RedTargetDetector())
+    frame = _frame(true_height, ahead)
+    for i in range(30):
+        t = 0.05 * i
+        telemetry = _telemetry(t, true_height + reported_error_m)
+        estimate = estimator.update(telemetry, dataclasses.replace(frame, t_s=t), None)
+    fix = estimator.last_fix
+    assert fix is not None and fix.outline_sized
+    assert math.sqrt(fix.area_ratio) == pytest.approx(1.0, abs=0.03)  # at the corrected height
+    assert estimator.height_bias.bias_m == pytest.approx(reported_error_m, abs=0.03)
+    assert estimate is not None
+    assert -estimate.rel_position_m[2] == pytest.approx(true_height, abs=0.03)
+    assert estimate.rel_position_m[0] == pytest.approx(ahead, abs=0.03)
+
+
+def test_an_estimate_a_broadcast_refreshed_has_the_smoothed_height():
+    """The baro's 0.1 m sample noise: smoothed in the cycle's estimate, and in the one the
+    rover's broadcast makes again within the same cycle (it was the raw height there)."""
+    rng = np.random.default_rng(0)
+    config = VisionEstimatorConfig(camera=_camera(), pad_height_m=PAD_TOP)
+    estimator = CooperativeEstimator(config, RedTargetDetector())
+    estimator.update(_telemetry(0.0, 2.0), _frame(2.0, 2.5), None)
+    heights = []
+    for i in range(1, 200):
+        t = 0.02 * i
+        telemetry = _telemetry(t, 2.0 + rng.normal(0.0, 0.1))
+        rover = RoverState(t, (2.5, 0.0, PAD_TOP), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+        estimate = estimator.update(telemetry, None, rover)
+        assert estimate is not None
+        heights.append(-estimate.rel_position_m[2])
+    spread = float(np.std(heights[50:]))
+    assert spread < 0.03  # the raw baro: 0.1
