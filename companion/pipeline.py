@@ -266,7 +266,10 @@ class LandingPipeline:
                 if intercepting and mode is FlightMode.HOVER_TRACK:
                     # Flying the intercept to the station: its reference, not the pad.
                     reference, cleared = self.intercept.shaped(estimate), False
-                command, setpoint = self.controller.step(mode, telemetry, reference, cleared)
+                wait_low = inputs.flag is not None and inputs.flag.window is not None
+                command, setpoint = self.controller.step(
+                    mode, telemetry, reference, cleared, wait_low
+                )
         elif mode is FlightMode.LANDED:
             setpoint = self._spool_down(telemetry)
         if mode is not FlightMode.LANDED:

@@ -15,6 +15,9 @@ from pathlib import Path
 
 import pytest
 
+from companion.control.error_state import CloseTrack, Station
+from companion.control.landing_controller import ControllerConfig, SdreLandingController
+from companion.messages import FlightMode, TargetEstimate, VehicleTelemetry
 from emulator.fast_runner import run_fast
 from emulator.rover_motion import RoverMotion
 from emulator.scenario_loader import load_scenario
@@ -62,3 +65,25 @@ def test_faster_than_its_corners_allow_nothing_unsafe_and_the_result_says_why(sp
     if uav.outcome != "landed":
         assert uav.outcome in ("aborted", "timeout")
         assert any(why in uav.reason for why in ("window", "straight", "go-around")), uav.reason
+
+
+def _z_error_waiting_close(wait_low: bool) -> float:
+    """The cleared UAV, 5 m over the pad and flagged unsafe, after 2 s of close tracking."""
+    controller = SdreLandingController(ControllerConfig(), Station())
+    command = None
+    for i in range(100):
+        t = 0.02 * i
+        telemetry = VehicleTelemetry(t, (0.0, 0.0, 5.4), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+        estimate = TargetEstimate(t, "test", (0.2, 0.0, -5.0), (0, 0, 0), (0, 0, 0), 0.0, 0.0)
+        command, _ = controller.step(FlightMode.HOVER_TRACK, telemetry, estimate, True, wait_low)
+    assert command is not None
+    return command.error_state[4]
+
+
+def test_with_a_known_window_the_cleared_uav_waits_out_a_corner_coming_down():
+    """With a window "unsafe" is a corner that ends: the UAV comes down to the close track's
+    lowest (1 m) while it waits, the reference running ahead of it as far as it may
+    (``DescentLimits.max_lead_m``); without one it holds the height the flag found it at."""
+    assert CloseTrack().min_height_m == 1.0
+    assert _z_error_waiting_close(True) == pytest.approx(-0.15, abs=0.01)
+    assert _z_error_waiting_close(False) == pytest.approx(0.0, abs=0.01)

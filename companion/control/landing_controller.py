@@ -79,8 +79,17 @@ class SdreLandingController:
         telemetry: VehicleTelemetry,
         estimate: TargetEstimate,
         cleared: bool = False,
+        wait_low: bool = False,
     ) -> tuple[ControlCommand, AttitudeSetpoint]:
-        """One control cycle; ``cleared``: this UAV is next to land, so it hovers close."""
+        """One control cycle; ``cleared``: this UAV is next to land, so it hovers close.
+
+        ``wait_low``: the rover knows its route (a landing window), so "unsafe" is a
+        stretch it cannot land on (a corner) that ends, and the cleared UAV waits it out
+        at the close track's lowest height instead of the one it had when the flag
+        dropped. On the staircase at 5 m/s the straight legs are 4 s long: held where the
+        flag found it, the UAV came down 10 m → 5.5 → 2.5 → 1 m over three legs (21 s)
+        before its first try at the last metre.
+        """
         cfg = self.config
         disturbance = self.observer.update(
             telemetry.t_s,
@@ -95,6 +104,8 @@ class SdreLandingController:
             self.vertical.reset()
             self._last_mode = (mode, hover_close)
             self._hold_height_m = height
+        if hover_close and wait_low:
+            self._hold_height_m = min(self._hold_height_m, cfg.close_track.min_height_m)
         x = error_state(
             mode,
             telemetry,

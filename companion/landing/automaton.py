@@ -137,6 +137,8 @@ class LandingAutomaton:
         self._rest_since_s: float | None = None
         self._rise_since_s: float | None = None
         self._vz_mps: float | None = None
+        self._rest_unconfirmed = False
+        """A sensed touchdown of this descent climbed: the next one waits for PX4's."""
         self._vz_t_s = 0.0
         self._no_window_since_s: float | None = None
         self._longest_window_s = 0.0
@@ -184,10 +186,15 @@ class LandingAutomaton:
             if self.cleared_to_land(flag) and tracking and fresh and may_descend:
                 height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
                 if self._window_allows_start(flag, height, t_s):
+                    self._rest_unconfirmed = False
                     return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
         elif mode is FlightMode.LAND:
             height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
-            resting = self._resting(t_s, height)
+            # After a sensed touchdown that climbed (a float in ground effect), the stop of
+            # the climb looks like a rest too: the field campaign's staircase at 5 m/s
+            # (seed 16) spooled down at its apex, 0.2 m up as a corner began, and fell off
+            # the pad at 2 m/s. That descent ends on PX4's land detector alone.
+            resting = not self._rest_unconfirmed and self._resting(t_s, height)
             if telemetry.landed or resting:
                 # The wait on the pad counts from PX4's own land detector: until it
                 # speaks the vehicle is armed and flying as PX4 sees it (it disarms
@@ -226,6 +233,7 @@ class LandingAutomaton:
                 self._landed_at_s = t_s
             if self._sensed_touchdown_failed(telemetry):
                 self._rest_since_s = self._rise_since_s = None
+                self._rest_unconfirmed = True
                 return self._switch(t_s, FlightMode.LAND, "touchdown not confirmed: climbing")
             landed_at = self._landed_at_s
             if (
