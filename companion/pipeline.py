@@ -266,7 +266,11 @@ class LandingPipeline:
                 if intercepting and mode is FlightMode.HOVER_TRACK:
                     # Flying the intercept to the station: its reference, not the pad.
                     reference, cleared = self.intercept.shaped(estimate), False
-                wait_low = inputs.flag is not None and inputs.flag.window is not None
+                # Waiting out a corner the rover knows of, not a go-around or a lost pad
+                # on a safe road: there the height is what finds the pad again (the road
+                # at 6 m/s, seed 2, came down blind and never saw it again).
+                flag = inputs.flag
+                wait_low = flag is not None and flag.window is not None and not flag.safe
                 command, setpoint = self.controller.step(
                     mode, telemetry, reference, cleared, wait_low
                 )

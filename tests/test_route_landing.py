@@ -17,10 +17,13 @@ import pytest
 
 from companion.control.error_state import CloseTrack, Station
 from companion.control.landing_controller import ControllerConfig, SdreLandingController
-from companion.messages import FlightMode, TargetEstimate, VehicleTelemetry
+from companion.estimation.truth import TruthEstimator
+from companion.messages import FlightMode, LandingFlag, RoverState, TargetEstimate, VehicleTelemetry
+from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
 from emulator.fast_runner import run_fast
 from emulator.rover_motion import RoverMotion
 from emulator.scenario_loader import load_scenario
+from rover_link.messages import LandingWindow
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = load_scenario(REPO / "scenarios/field-staircase-5mps-route.toml")
@@ -87,3 +90,24 @@ def test_with_a_known_window_the_cleared_uav_waits_out_a_corner_coming_down():
     assert CloseTrack().min_height_m == 1.0
     assert _z_error_waiting_close(True) == pytest.approx(-0.15, abs=0.01)
     assert _z_error_waiting_close(False) == pytest.approx(0.0, abs=0.01)
+
+
+@pytest.mark.parametrize(
+    ("window", "z_error_m"),
+    [(LandingWindow(0.0, 1.5, 4.0), -0.15), (None, 0.0)],
+)
+def test_the_pipeline_waits_low_only_for_a_corner_the_rover_knows_of(window, z_error_m):
+    """Cleared, the rover unsafe: with its window the UAV comes down toward 1 m as it waits,
+    with none (an older rover, another policy) it holds the height the flag found it at."""
+    pipeline = LandingPipeline(PipelineConfig(uav_id=1), TruthEstimator())
+    command = None
+    for i in range(100):
+        t = 0.02 * i
+        telemetry = VehicleTelemetry(t, (-0.2, 0.0, 5.4), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+        rover = RoverState(t, (0.0, 0.0, 0.4), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+        flag = LandingFlag(t, False, 1, (1,), window=window)
+        out = pipeline.step(CycleInputs(telemetry, flag, None, rover))
+        assert out.mode is FlightMode.HOVER_TRACK
+        command = out.command
+    assert command is not None
+    assert command.error_state[4] == pytest.approx(z_error_m, abs=0.01)

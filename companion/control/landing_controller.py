@@ -83,12 +83,12 @@ class SdreLandingController:
     ) -> tuple[ControlCommand, AttitudeSetpoint]:
         """One control cycle; ``cleared``: this UAV is next to land, so it hovers close.
 
-        ``wait_low``: the rover knows its route (a landing window), so "unsafe" is a
-        stretch it cannot land on (a corner) that ends, and the cleared UAV waits it out
-        at the close track's lowest height instead of the one it had when the flag
-        dropped. On the staircase at 5 m/s the straight legs are 4 s long: held where the
-        flag found it, the UAV came down 10 m → 5.5 → 2.5 → 1 m over three legs (21 s)
-        before its first try at the last metre.
+        ``wait_low``: the rover knows its route (a landing window) and says "unsafe", so
+        this is a stretch it cannot land on (a corner) that ends, and the cleared UAV
+        waits it out at the close track's lowest height instead of the one it had when
+        the flag dropped. On the staircase at 5 m/s the straight legs are 4 s long: held
+        where the flag found it, the UAV came down 10 m → 5.5 → 2.5 → 1 m over three legs
+        (21 s) before its first try at the last metre.
         """
         cfg = self.config
         disturbance = self.observer.update(
