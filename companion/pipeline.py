@@ -270,9 +270,11 @@ class LandingPipeline:
                 # on a safe road: there the height is what finds the pad again (the road
                 # at 6 m/s, seed 2, came down blind and never saw it again).
                 flag = inputs.flag
-                wait_low = flag is not None and flag.window is not None and not flag.safe
+                window = flag.window if flag is not None else None
+                wait_low = window is not None and flag is not None and not flag.safe
+                left = window.straight_left_s if window is not None else None
                 command, setpoint = self.controller.step(
-                    mode, telemetry, reference, cleared, wait_low
+                    mode, telemetry, reference, cleared, wait_low, left
                 )
         elif mode is FlightMode.LANDED:
             setpoint = self._spool_down(telemetry)

@@ -186,14 +186,17 @@ def test_climbing_before_px4_confirms_the_touchdown_flies_the_descent_again():
             break
     assert back is not None and back.to_mode is FlightMode.LAND
     assert back.reason == "touchdown not confirmed: climbing"
-    # The climb's stop 0.2 m up looks like a rest; spooled down there, a UAV fell onto (and
-    # off) a pad turning under it at 2 m/s. This descent now ends on PX4's word alone.
+    # The climb's stop 0.2 m up looks like a rest for a moment; spooled down there, a UAV
+    # fell onto (and off) a pad turning under it at 2 m/s. The next rest must last 1 s.
     t += 0.2
-    for i in range(30):
+    for i in range(45):
         telemetry, estimate = _low(t + 0.02 * i, 0.2, 0.0)
         assert a.update(telemetry, _flag(telemetry.t_s), estimate) is None
-    telemetry, estimate = _low(t + 0.7, 0.0, 0.0, landed=True)
-    assert a.update(telemetry, _flag(t + 0.7), estimate).to_mode is FlightMode.LANDED
+    rested = None
+    for i in range(45, 60):  # a float that stays: a rest (PX4 may never speak over it)
+        telemetry, estimate = _low(t + 0.02 * i, 0.2, 0.0)
+        rested = rested or a.update(telemetry, _flag(telemetry.t_s), estimate)
+    assert rested is not None and rested.to_mode is FlightMode.LANDED
 
 
 def test_once_px4_has_landed_a_bounce_does_not_restart_the_descent():

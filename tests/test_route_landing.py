@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.control.error_state import CloseTrack, Station
+from companion.control.error_state import CloseTrack, GlideCone, Station, reference_offset
 from companion.control.landing_controller import ControllerConfig, SdreLandingController
 from companion.estimation.truth import TruthEstimator
 from companion.messages import FlightMode, LandingFlag, RoverState, TargetEstimate, VehicleTelemetry
@@ -111,3 +111,15 @@ def test_the_pipeline_waits_low_only_for_a_corner_the_rover_knows_of(window, z_e
         command = out.command
     assert command is not None
     assert command.error_state[4] == pytest.approx(z_error_m, abs=0.01)
+
+
+@pytest.mark.parametrize(("straight_left_s", "lookahead_s"), [(4.0, 0.5), (30.0, 1.0), (None, 1.0)])
+def test_on_a_short_leg_the_descent_waits_less_for_the_closing_to_end(straight_left_s, lookahead_s):
+    """1.5 m behind the pad at 1 m, closing at 1 m/s: the glide cone's target counts the
+    closing speed for half a second on a 4 s leg, the whole second on a long road."""
+    cone = GlideCone()
+    estimate = TargetEstimate(0.0, "test", (1.5, 0.0, -1.0), (-1.0, 0.0, 0.0), (0, 0, 0), 0, 0)
+    _, _, target = reference_offset(
+        FlightMode.LAND, estimate, Station(), cone, 5.0, None, straight_left_s
+    )
+    assert target == pytest.approx(cone.cone_slope * (1.5 + lookahead_s - cone.capture_radius_m))

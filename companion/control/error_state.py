@@ -51,6 +51,14 @@ class GlideCone:
     bearing_blend_m: float = 0.5
     miss_depth_m: float = 0.25
     miss_sink_mps: float = 0.1
+    short_leg_s: float = 10.0
+    short_leg_lookahead_s: float = 0.5
+    """On a straight stretch shorter than ``short_leg_s`` (the rover's landing window, issue
+    15.4) the closing look-ahead is ``short_leg_lookahead_s``: after a corner the UAV is
+    1-2.5 m behind the pad, and with the full second it held its height until it had all
+    but stopped closing, 1.5-2 s of a 4 s leg, and went around every leg when the rest of
+    the descent no longer fitted (the staircase at 5 m/s, 2 m/s gusts: 18/21 landed in
+    60 s, 21/21 with 0.5 s). On a road with no end in sight the full second stays."""
 
 
 @dataclass(frozen=True)
@@ -108,6 +116,7 @@ def reference_offset(
     cone: GlideCone,
     hold_height_m: float | None = None,
     close: CloseTrack | None = None,
+    straight_left_s: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float | None]:
     """Reference − UAV position and velocity (world frame), and the target height above the pad.
 
@@ -130,7 +139,9 @@ def reference_offset(
         # only grows worse, and hovering a hand's width above the pad while it drifts
         # is the one thing not to do.
         fade = min(1.0, max(0.0, -rel_p[2]) / cone.final_height_m)
-        closing = math.hypot(rel_v[0], rel_v[1]) * cone.closing_lookahead_s * fade
+        short = straight_left_s is not None and straight_left_s < cone.short_leg_s
+        lookahead = cone.short_leg_lookahead_s if short else cone.closing_lookahead_s
+        closing = math.hypot(rel_v[0], rel_v[1]) * lookahead * fade
         gate = max(0.0, horizontal + closing - cone.capture_radius_m)
         target_height = cone.cone_slope * gate if gate > 0.0 else -cone.sink_m
         if -rel_p[2] < -cone.miss_depth_m and rel_v[2] > cone.miss_sink_mps:
@@ -187,10 +198,15 @@ def error_state(
     vertical: VerticalReference,
     hold_height_m: float | None = None,
     close: CloseTrack | None = None,
+    straight_left_s: float | None = None,
 ) -> np.ndarray:
-    """X = [e_x, ė_x, e_y, ė_y, e_z, ė_z, e_ψ] in the UAV's heading frame."""
+    """X = [e_x, ė_x, e_y, ė_y, e_z, ė_z, e_ψ] in the UAV's heading frame.
+
+    ``straight_left_s``: the straight road the rover has left, where it knows its route
+    (``GlideCone.short_leg_s``); None where it does not.
+    """
     rel_p, rel_v, target_height = reference_offset(
-        mode, estimate, station, cone, hold_height_m, close
+        mode, estimate, station, cone, hold_height_m, close, straight_left_s
     )
     if target_height is None:
         vertical.reset()

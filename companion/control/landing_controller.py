@@ -80,6 +80,7 @@ class SdreLandingController:
         estimate: TargetEstimate,
         cleared: bool = False,
         wait_low: bool = False,
+        straight_left_s: float | None = None,
     ) -> tuple[ControlCommand, AttitudeSetpoint]:
         """One control cycle; ``cleared``: this UAV is next to land, so it hovers close.
 
@@ -88,7 +89,8 @@ class SdreLandingController:
         waits it out at the close track's lowest height instead of the one it had when
         the flag dropped. On the staircase at 5 m/s the straight legs are 4 s long: held
         where the flag found it, the UAV came down 10 m → 5.5 → 2.5 → 1 m over three legs
-        (21 s) before its first try at the last metre.
+        (21 s) before its first try at the last metre. ``straight_left_s``: the straight
+        road the rover has left, from the same window (``GlideCone.short_leg_s``).
         """
         cfg = self.config
         disturbance = self.observer.update(
@@ -115,6 +117,7 @@ class SdreLandingController:
             self.vertical,
             self._hold_height_m,
             cfg.close_track if hover_close else None,
+            straight_left_s,
         )
         q_diag, gains = self.gains_for(x, height)
         u = -gains @ x

@@ -69,6 +69,12 @@ class AutomatonConfig:
     """Below this estimated height, a descent that has stopped is resting on the pad."""
     touch_rest_mps: float = 0.1
     touch_rest_s: float = 0.2
+    touch_rest_again_s: float = 1.0
+    """After a sensed touchdown that climbed, the next one must rest this long (PX4's own
+    LNDMC_TRIG_TIME): the stop at the top of that climb lasts a moment (the staircase at
+    5 m/s, seed 16: spooled down 0.2 m up as a corner began, off_pad at 2 m/s), a UAV
+    floating in ground effect stays (the road at 7 m/s, seed 11: waiting for PX4's word
+    alone, it floated 5 cm up for 5 s, drifted off blind and met the rover's body)."""
     touch_rest_filter_s: float = 0.1
     """The vertical speed the rest test reads is low-passed with this time constant. The
     autopilot's velocity has 0.05 m/s of white noise and as much bias (SPEC §5.6): sample by
@@ -138,7 +144,7 @@ class LandingAutomaton:
         self._rise_since_s: float | None = None
         self._vz_mps: float | None = None
         self._rest_unconfirmed = False
-        """A sensed touchdown of this descent climbed: the next one waits for PX4's."""
+        """A sensed touchdown of this descent climbed: the next must rest longer."""
         self._vz_t_s = 0.0
         self._no_window_since_s: float | None = None
         self._longest_window_s = 0.0
@@ -190,11 +196,7 @@ class LandingAutomaton:
                     return self._switch(t_s, FlightMode.LAND, "rover: safe and cleared")
         elif mode is FlightMode.LAND:
             height = -estimate.rel_position_m[2] if estimate is not None else float("inf")
-            # After a sensed touchdown that climbed (a float in ground effect), the stop of
-            # the climb looks like a rest too: the field campaign's staircase at 5 m/s
-            # (seed 16) spooled down at its apex, 0.2 m up as a corner began, and fell off
-            # the pad at 2 m/s. That descent ends on PX4's land detector alone.
-            resting = not self._rest_unconfirmed and self._resting(t_s, height)
+            resting = self._resting(t_s, height)
             if telemetry.landed or resting:
                 # The wait on the pad counts from PX4's own land detector: until it
                 # speaks the vehicle is armed and flying as PX4 sees it (it disarms
@@ -324,7 +326,8 @@ class LandingAutomaton:
         vz = self._vz_mps if self._vz_mps is not None else 0.0
         stopped = height_m < cfg.touch_height_m and vz > -cfg.touch_rest_mps
         self._rest_since_s = _since(self._rest_since_s, stopped, t_s)
-        return self._rest_since_s is not None and t_s - self._rest_since_s >= cfg.touch_rest_s
+        rest_s = cfg.touch_rest_again_s if self._rest_unconfirmed else cfg.touch_rest_s
+        return self._rest_since_s is not None and t_s - self._rest_since_s >= rest_s
 
     def _missing_the_pad(
         self, telemetry: VehicleTelemetry, estimate: TargetEstimate | None, height_m: float

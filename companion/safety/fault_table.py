@@ -190,7 +190,7 @@ FAULT_TABLE: tuple[Rule, ...] = (
         "rising faster than touch_rise_mps (0.1 m/s) for touch_rise_s (0.1 s) while the "
         "motors spool down and PX4 "
         "has not reported the landing: the spool-down ends, the descent is flown again, "
-        "and ends on PX4's land detector alone (the climb's stop is no rest)",
+        "and its next sensed touchdown must rest touch_rest_again_s (1 s)",
         "landing.automaton",
     ),
     Rule(
