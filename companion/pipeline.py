@@ -17,6 +17,7 @@ import numpy as np
 
 from companion.approach.intercept import Airframe, InterceptConfig, InterceptProfile
 from companion.control.error_state import Station
+from companion.control.ground_effect import ground_effect_factor
 from companion.control.landing_controller import ControllerConfig, SdreLandingController
 from companion.estimation.vision_estimator import VisionEstimatorConfig
 from companion.landing.automaton import AutomatonConfig, LandingAutomaton
@@ -296,7 +297,12 @@ class LandingPipeline:
         if telemetry.landed or self._last_thrust is None:
             return None
         if self._spool_from is None:
-            self._spool_from = (telemetry.t_s, self._last_thrust)
+            # From at most the lift the last thrust would give in the strongest ground
+            # effect (×4/3 at the pad): a UAV floating a few centimetres up that spooled
+            # down from its last thrust rose on the cushion first, 0.1-0.3 m, and the field
+            # campaign's road at 8 m/s (seed 9) then flew off the pad and back onto it.
+            factor = ground_effect_factor(self.config.controller.rotor_radius_m, 0.0)
+            self._spool_from = (telemetry.t_s, self._last_thrust / factor)
         since, thrust = self._spool_from
         left = max(0.0, 1.0 - (telemetry.t_s - since) / self.config.spool_down_s)
         roll, pitch = self._last_tilt

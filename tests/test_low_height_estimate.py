@@ -17,11 +17,15 @@ import math
 import numpy as np
 import pytest
 
+from companion.control.ground_effect import ground_effect_factor
+from companion.control.landing_controller import ControllerConfig
 from companion.estimation.camera_geometry import Attitude, CameraIntrinsics, MountedCamera
 from companion.estimation.cooperative_estimator import CooperativeEstimator
 from companion.estimation.ground_homography import ground_homography, outline_area_on_ground
+from companion.estimation.truth import TruthEstimator
 from companion.estimation.vision_estimator import VisionEstimator, VisionEstimatorConfig
-from companion.messages import RoverState, VehicleTelemetry
+from companion.messages import FlightMode, LandingFlag, RoverState, VehicleTelemetry
+from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
 from companion.sensing.red_target_detector import RedTargetDetector
 from emulator.camera_renderer import TARGET_DIAMETER_M, CameraRenderer
 from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec, StraightPath
@@ -101,3 +105,24 @@ def test_an_estimate_a_broadcast_refreshed_has_the_smoothed_height():
         heights.append(-estimate.rel_position_m[2])
     spread = float(np.std(heights[50:]))
     assert spread < 0.03  # the raw baro: 0.1
+
+
+def test_the_spool_down_starts_below_what_ground_effect_can_lift():
+    """Floating 5 cm up, ground effect gives up to 4/3 of the lift: spooled down from its
+    last thrust the UAV rose 0.1-0.3 m first (the field campaign's road at 8 m/s, seed 9,
+    then flew off the pad and back onto it). It starts at the last thrust over 4/3."""
+    controller = ControllerConfig(rotor_radius_m=0.12)
+    pipeline = LandingPipeline(PipelineConfig(uav_id=1, controller=controller), TruthEstimator())
+    rover = RoverState(0.0, (0.0, 0.0, PAD_TOP), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    flag = LandingFlag(0.0, True, 1, (1,))
+    last = spool = None
+    for i in range(100):  # standing still 5 cm up: sensed as resting after 0.2 s
+        t = 0.02 * i
+        telemetry = VehicleTelemetry(t, (0.0, 0.0, PAD_TOP + 0.05), (0, 0, 0), 0, 0, 0)
+        out = pipeline.step(CycleInputs(telemetry, flag, None, dataclasses.replace(rover, t_s=t)))
+        if out.mode is FlightMode.LANDED:
+            spool = out.setpoint
+            break
+        last = out.setpoint
+    assert spool is not None and last is not None
+    assert spool.thrust == pytest.approx(last.thrust / ground_effect_factor(0.12, 0.0), rel=0.03)
