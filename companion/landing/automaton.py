@@ -324,7 +324,9 @@ class LandingAutomaton:
         """
         cfg = self.config
         vz = self._vz_mps if self._vz_mps is not None else 0.0
-        stopped = height_m < cfg.touch_height_m and vz > -cfg.touch_rest_mps
+        # Stopped, not rising: the top of a bounce or a float's lift-off is no rest (the
+        # field campaign's road at 3 m/s, seed 14: sensed while rising 5 → 11 cm).
+        stopped = height_m < cfg.touch_height_m and abs(vz) < cfg.touch_rest_mps
         self._rest_since_s = _since(self._rest_since_s, stopped, t_s)
         rest_s = cfg.touch_rest_again_s if self._rest_unconfirmed else cfg.touch_rest_s
         return self._rest_since_s is not None and t_s - self._rest_since_s >= rest_s
