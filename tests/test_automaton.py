@@ -266,3 +266,14 @@ def test_a_descent_at_the_touchdown_speed_with_the_same_noise_is_not_resting():
         telemetry, estimate = _low(t, 0.25, -0.35 + rng.normal(0.0, 0.05))
         assert a.update(telemetry, _flag(t), estimate) is None
     assert a.mode is FlightMode.LAND
+
+
+def test_a_uav_rising_off_a_float_is_not_resting():
+    """Rising 0.15 m/s 10 cm up (a float's lift-off) is no rest: spooled down there, the
+    field campaign's road at 3 m/s (seed 14) met the pad at 1.0 m/s."""
+    a = _descending(AutomatonConfig(touch_height_m=0.3, touch_rest_s=0.2))
+    for i in range(50):
+        t = 1.0 + 0.02 * i
+        telemetry, estimate = _low(t, 0.1, 0.15)
+        assert a.update(telemetry, _flag(t), estimate) is None
+    assert a.mode is FlightMode.LAND
