@@ -315,7 +315,7 @@ class LandingAutomaton:
         thrust spike (a height estimate reading low, ground effect) lifts it off
         the pad's friction — seen in the field profile: the pad drove away under
         it. A descent commanded at the touchdown speed that has stopped (vertical
-        speed above ``-touch_rest_mps`` for ``touch_rest_s``) below
+        speed within ±``touch_rest_mps``, low-passed, for ``touch_rest_s``) below
         ``touch_height_m`` is the contact; the pipeline then idles the motors. Not
         asked: that the pad moves with it. Over a rover turning under it a UAV that
         keeps flying its descent slid off the pad (Fig. 6e, field), one that idles
