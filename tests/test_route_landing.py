@@ -1,11 +1,9 @@
 """Issue 15.4 end to end: the staircase's corners in the field profile, with the route policy.
 
 Fast mode, cooperative estimator, field profile, 2 m/s gusts, the field campaign's
-staircase (30 m steps, 10 m wide, 5 m corners). At 4 m/s (0.33 g in the corners) every
-seed lands, on a straight leg; at 5 m/s (0.51 g) nothing unsafe happens and what lands
-lands on a leg, but not every seed lands within the scenario's 120 s (docs/campaigns.md:
-the UAV comes out of each corner behind the pad); at 6-8 m/s (0.73-1.30 g) nothing unsafe
-happens, and a UAV that did not land says why.
+staircase (30 m steps, 10 m wide, 5 m corners). At 4 and 5 m/s (0.33 and 0.51 g in the
+corners) every seed lands, on a straight leg, within the campaign's 60 s (docs/campaigns.md);
+at 6-8 m/s (0.73-1.30 g) nothing unsafe happens, and a UAV that did not land says why.
 """
 
 from __future__ import annotations
@@ -47,10 +45,8 @@ def test_the_staircase_lands_on_a_straight_leg_at_the_speeds_its_corners_allow(s
     scenario, (result, trace) = _at(speed_mps, seed)
     (uav,) = result.uavs
     assert result.unsafe == 0, (uav.outcome, uav.reason)
-    if speed_mps == 5.0 and uav.outcome != "landed":
-        assert uav.outcome == "timeout" and ("straight" in uav.reason or "go-around" in uav.reason)
-        return
     assert uav.outcome == "landed", (uav.outcome, uav.reason)
+    assert uav.time_to_land_s is not None and uav.time_to_land_s < 60.0  # the campaign's
     contact = trace.uavs[1].contact
     assert contact is not None
     motion = RoverMotion(scenario.rover)
