@@ -286,12 +286,13 @@ class CooperativeEstimator(VisionEstimator):
                 (velocity[0], velocity[1]), (uav_v[0], uav_v[1])
             ):
                 # From the telemetry the cycle's estimate was made from (its height
-                # smoothed), not the raw one: a raw baro height here put its 0.1 m sample
-                # noise into every estimate a broadcast refreshed, and low over the pad the
-                # ground-effect compensation turned a height read 0.2 m low into a quarter
-                # less thrust (the field campaign: 0.8-0.9 m/s touchdowns off the pad).
-                assert self.telemetry is not None
-                estimate = self._estimate(self.telemetry, self.in_uav_frame(self._heard))
+                # smoothed: the history's latest), not the raw one: a raw baro height here
+                # put its 0.1 m sample noise into every estimate a broadcast refreshed, and
+                # low over the pad the ground-effect compensation turned a height read
+                # 0.2 m low into a quarter less thrust (the field campaign: 0.8-0.9 m/s
+                # touchdowns off the pad).
+                used = self.history.at(telemetry.t_s)
+                estimate = self._estimate(used, self.in_uav_frame(self._heard))
         return estimate
 
     def _estimate(self, telemetry: VehicleTelemetry, rover: RoverState | None) -> TargetEstimate:

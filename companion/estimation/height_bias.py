@@ -38,6 +38,14 @@ class HeightBiasTuning:
     max_radius_px: float = 60.0
     gate_chi2: float = 9.0
 
+    def radius_px(self, area_px: float) -> float:
+        """The radius of a blob of ``area_px`` pixels."""
+        return math.sqrt(max(area_px, 0.0) / math.pi)
+
+    def first_order_holds(self, area_px: float) -> bool:
+        """Is a blob this small enough for the Jacobian's first-order area (``max_radius_px``)?"""
+        return self.radius_px(area_px) <= self.max_radius_px
+
 
 class HeightBiasFilter:
     """b = autopilot height − true height above the pad, from pad-size measurements."""
@@ -60,16 +68,26 @@ class HeightBiasFilter:
             self._t_s = t_s
 
     def update(
-        self, t_s: float, reported_height_m: float, area_ratio: float, area_px: float
+        self,
+        t_s: float,
+        reported_height_m: float,
+        area_ratio: float,
+        area_px: float,
+        exact_area: bool = False,
     ) -> bool:
         """Fuse one blob: ``area_ratio`` = its ground area (at the corrected height) / the disc's.
 
         ``reported_height_m`` is the autopilot's height above the pad at the
-        blob's capture. True when the measurement was used.
+        blob's capture. ``exact_area``: the area is the outline's, mapped to the ground
+        vertex by vertex (``ground_homography.outline_area_on_ground``), which holds at
+        any size, so ``max_radius_px`` does not apply. True when the measurement was used.
         """
         tuning = self.tuning
-        radius_px = math.sqrt(max(area_px, 0.0) / math.pi)
-        if area_ratio <= 0.0 or not tuning.min_radius_px <= radius_px <= tuning.max_radius_px:
+        radius_px = tuning.radius_px(area_px)
+        sized = radius_px >= tuning.min_radius_px and (
+            exact_area or tuning.first_order_holds(area_px)
+        )
+        if area_ratio <= 0.0 or not sized:
             self._predict(t_s)
             return False
         relative_sigma = tuning.area_edge_px / radius_px + tuning.relative_floor

@@ -254,9 +254,6 @@ class VisionEstimator:
         self._last_t_s: float | None = None
         self.height_bias = HeightBiasFilter(config.height_bias)
         self.smoothed_height = SmoothedHeight(config.height_smoothing_s)
-        self.telemetry: VehicleTelemetry | None = None
-        """The last cycle's telemetry as the estimator uses it (its height smoothed): what
-        an estimate made later in the cycle (``CooperativeEstimator``) must be made from."""
 
     def _new_filter(self) -> TargetKalman:
         """The paper's filter when the rover's state is known, else one that learns its motion."""
@@ -277,7 +274,6 @@ class VisionEstimator:
         self._last_t_s = None
         self.height_bias = HeightBiasFilter(self.config.height_bias)
         self.smoothed_height = SmoothedHeight(self.config.height_smoothing_s)
-        self.telemetry = None
 
     @property
     def covariance(self) -> np.ndarray:
@@ -337,7 +333,7 @@ class VisionEstimator:
         it (the field campaign: 0.2 m in 1.5 s, a height read 25 % low, and with it the pad's
         offset, since the homography scales with the height: touchdowns 0.5 m off)."""
         tuning = self.config.height_bias
-        return tuning is not None and math.sqrt(area_px / math.pi) > tuning.max_radius_px
+        return tuning is not None and not tuning.first_order_holds(area_px)
 
     def _clipped_fix(
         self,
@@ -468,15 +464,9 @@ class VisionEstimator:
             scale = math.sqrt(fix.area_ratio)
             self.height_bias.update_from_scale(fix.t_s, reported, scale, rules.radius_relative_std)
             return
-        if fix.outline_sized:
-            # Beyond the Jacobian's range the outline's ground area is exact; its error is
-            # the edge's, as for any blob (``HeightBiasTuning.area_edge_px``).
-            tuning = self.height_bias.tuning
-            radius_px = math.sqrt(fix.detection.area_px / math.pi)
-            sigma = tuning.area_edge_px / radius_px + tuning.relative_floor
-            self.height_bias.update_from_scale(fix.t_s, reported, math.sqrt(fix.area_ratio), sigma)
-            return
-        self.height_bias.update(fix.t_s, reported, fix.area_ratio, fix.detection.area_px)
+        self.height_bias.update(
+            fix.t_s, reported, fix.area_ratio, fix.detection.area_px, fix.outline_sized
+        )
 
     def _track_heading(self) -> None:
         """Feed the rover's ground velocity (relative + UAV's, at filter time) to the tracker."""
@@ -497,7 +487,6 @@ class VisionEstimator:
             x, y, z = telemetry.position_m
             z = self.smoothed_height.update(telemetry.t_s, z, telemetry.velocity_mps[2])
             telemetry = replace(telemetry, position_m=(x, y, z))
-        self.telemetry = telemetry
         self.history.append(telemetry)
         if frame is not None:
             fix = self._detect(frame, frame.t_s - self.config.capture_latency_s)
