@@ -71,6 +71,19 @@ class PipelineConfig:
     # effect, it settles instead of dropping (6 cm of free fall is 1.1 m/s, a hard
     # landing; measured on Fig. 9a in the field profile with an instant idle).
     spool_down_s: float = 1.0
+    # While PX4 has not confirmed the touchdown, a spool-down that finds the UAV sinking
+    # faster than ``spool_catch_mps`` was started over a float (the pad out of view in the
+    # last decimetres, the baro's drift unmeasured: the height read 5 cm high, the
+    # ground-effect division was too weak and the UAV hovered 6 cm up, read as resting).
+    # Idling from there it fell those 6 cm at 0.6 m/s (`field-staircase-5mps-route`, seed 0).
+    # The thrust is then raised toward the one it rested on, in proportion to the excess
+    # speed (``spool_catch_gain_s_per_m``: 2 s/m is 2 g of braking per m/s of excess,
+    # settling in about 0.05 s), so it comes down the rest of the way at about that speed.
+    # Resting on the pad it does not sink, and the ramp is all there is; the velocity's
+    # noise and bias (0.05 m/s each in the field) stay below the threshold.
+    spool_catch_mps: float = 0.15
+    spool_catch_gain_s_per_m: float = 2.0
+    spool_catch_max: float = 1.3
     # How a UAV far behind a fast rover gets to its station (companion.approach).
     intercept: InterceptConfig = field(default_factory=InterceptConfig)
 
@@ -136,6 +149,7 @@ class LandingPipeline:
         self._last_thrust: float | None = None
         self._last_tilt: tuple[float, float] = (0.0, 0.0)
         self._spool_from: tuple[float, float] | None = None
+        self._rest_thrust: float | None = None
 
     @property
     def takeoff_climb_m(self) -> float:
@@ -297,6 +311,7 @@ class LandingPipeline:
         if telemetry.landed or self._last_thrust is None:
             return None
         if self._spool_from is None:
+            self._rest_thrust = self._last_thrust
             # From at most the lift the last thrust would give in the strongest ground
             # effect (×4/3 at the pad): a UAV floating a few centimetres up that spooled
             # down from its last thrust rose on the cushion first, 0.1-0.3 m, and the field
@@ -304,6 +319,17 @@ class LandingPipeline:
             factor = ground_effect_factor(self.config.controller.rotor_radius_m, 0.0)
             self._spool_from = (telemetry.t_s, self._last_thrust / factor)
         since, thrust = self._spool_from
-        left = max(0.0, 1.0 - (telemetry.t_s - since) / self.config.spool_down_s)
+        cfg = self.config
+        left = max(0.0, 1.0 - (telemetry.t_s - since) / cfg.spool_down_s)
         roll, pitch = self._last_tilt
-        return AttitudeSetpoint(telemetry.t_s, roll, pitch, telemetry.yaw_rad, 0.0, thrust * left)
+        thrust = max(thrust * left, self._catch(telemetry))
+        return AttitudeSetpoint(telemetry.t_s, roll, pitch, telemetry.yaw_rad, 0.0, thrust)
+
+    def _catch(self, telemetry: VehicleTelemetry) -> float:
+        """The thrust that stops a spool-down's fall at ``spool_catch_mps`` (0 if not sinking)."""
+        cfg = self.config
+        excess = -telemetry.velocity_mps[2] - cfg.spool_catch_mps
+        if excess <= 0.0 or self._rest_thrust is None:
+            return 0.0
+        scale = min(cfg.spool_catch_max, 1.0 + cfg.spool_catch_gain_s_per_m * excess)
+        return self._rest_thrust * scale

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,7 +29,12 @@ from companion.messages import FlightMode, LandingFlag, RoverState, VehicleTelem
 from companion.pipeline import CycleInputs, LandingPipeline, PipelineConfig
 from companion.sensing.red_target_detector import RedTargetDetector
 from emulator.camera_renderer import TARGET_DIAMETER_M, CameraRenderer
+from emulator.fast_runner import run_fast
+from emulator.realism import FIELD
 from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec, StraightPath
+from emulator.scenario_loader import load_scenario
+
+REPO = Path(__file__).resolve().parent.parent
 
 CAMERA = CameraSpec()
 ROVER = RoverSpec(path=StraightPath())
@@ -126,3 +132,73 @@ def test_the_spool_down_starts_below_what_ground_effect_can_lift():
         last = out.setpoint
     assert spool is not None and last is not None
     assert spool.thrust == pytest.approx(last.thrust / ground_effect_factor(0.12, 0.0), rel=0.03)
+
+
+def _spooling_pipeline() -> tuple[LandingPipeline, float, RoverState, LandingFlag]:
+    """A pipeline floating 5 cm up that has just sensed a rest; and its last LAND thrust."""
+    controller = ControllerConfig(rotor_radius_m=0.12)
+    pipeline = LandingPipeline(PipelineConfig(uav_id=1, controller=controller), TruthEstimator())
+    rover = RoverState(0.0, (0.0, 0.0, PAD_TOP), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    flag = LandingFlag(0.0, True, 1, (1,))
+    last = None
+    for i in range(100):
+        t = 0.02 * i
+        telemetry = VehicleTelemetry(t, (0.0, 0.0, PAD_TOP + 0.05), (0, 0, 0), 0, 0, 0)
+        out = pipeline.step(CycleInputs(telemetry, flag, None, dataclasses.replace(rover, t_s=t)))
+        if out.mode is FlightMode.LANDED:
+            assert last is not None
+            return pipeline, last.thrust, rover, flag
+        last = out.setpoint
+    raise AssertionError("no rest sensed")
+
+
+@pytest.mark.parametrize(
+    ("sink_mps", "caught"), [(0.0, False), (0.15, False), (0.3, True), (0.5, True), (2.0, True)]
+)
+def test_a_spool_down_that_finds_the_uav_falling_catches_it(sink_mps, caught):
+    """The rest was a float (the field's unmeasured baro drift under the last decimetres): the
+    spool-down's 3/4 thrust dropped it 6 cm at 0.6 m/s. Sinking past ``spool_catch_mps`` the
+    thrust rises toward the one it rested on, by the excess speed; a UAV that does not sink
+    (on the pad, or only the velocity's noise) is spooled down as before."""
+    pipeline, rest_thrust, rover, flag = _spooling_pipeline()
+    cfg = pipeline.config
+    t = 2.5
+    telemetry = VehicleTelemetry(t, (0.0, 0.0, PAD_TOP + 0.04), (0, 0, -sink_mps), 0, 0, 0)
+    out = pipeline.step(CycleInputs(telemetry, flag, None, dataclasses.replace(rover, t_s=t)))
+    assert out.mode is FlightMode.LANDED and out.setpoint is not None
+    ramp_start = rest_thrust / ground_effect_factor(0.12, 0.0)
+    if not caught:
+        assert out.setpoint.thrust <= ramp_start + 1e-9
+        return
+    excess = sink_mps - cfg.spool_catch_mps
+    scale = min(cfg.spool_catch_max, 1.0 + cfg.spool_catch_gain_s_per_m * excess)
+    assert out.setpoint.thrust == pytest.approx(rest_thrust * scale)
+    assert out.setpoint.thrust > ramp_start
+
+
+def test_the_float_that_was_read_as_a_rest_comes_down_softly():
+    """The route staircase at 5 m/s, field profile, seed 0: the height read 5 cm high under
+    the last decimetres, the UAV hovered 6 cm over the pad in ground effect, the rest test
+    took it for the touchdown, and the spool-down dropped it onto the pad at 0.63 m/s."""
+    scenario = load_scenario(REPO / "scenarios/field-staircase-5mps-route.toml")
+    result, trace = run_fast(scenario)
+    (uav,) = result.uavs
+    assert uav.outcome == "landed"
+    reasons = [t.reason for t in trace.uavs[1].transitions]
+    assert "touchdown: the descent stopped on the pad" in reasons  # the rest, not PX4's word
+    assert uav.touchdown_rel_speed_mps is not None and uav.touchdown_rel_speed_mps < 0.4
+
+
+def test_a_uav_on_the_pad_whose_autopilot_reads_it_rising_still_rests():
+    """Fig. 6e, field profile, seed 7: on the pad, the autopilot's vertical speed read
+    +0.1 m/s (its bias, 2σ of SPEC §5.6's 0.05 m/s). With a rest band of ±0.1 the rest was
+    never sensed; the descent flown on against the pad lifted it off in hops over the
+    ground effect, and the rover's corner slid it off the pad (``off_pad``)."""
+    scenario = dataclasses.replace(
+        load_scenario(REPO / "scenarios/paper-6e-staircase.toml"), realism=FIELD, seed=7
+    )
+    result, trace = run_fast(scenario)
+    (uav,) = result.uavs
+    assert uav.outcome == "landed" and not uav.unsafe
+    reasons = [t.reason for t in trace.uavs[1].transitions]
+    assert "touchdown: the descent stopped on the pad" in reasons

@@ -67,7 +67,13 @@ class AutomatonConfig:
     max_wait_s: float = 600.0
     touch_height_m: float = 0.3
     """Below this estimated height, a descent that has stopped is resting on the pad."""
-    touch_rest_mps: float = 0.1
+    touch_rest_mps: float = 0.15
+    """The band of vertical speed that reads as stopped: three times the field profile's
+    velocity bias (0.05 m/s, SPEC §5.6). At 0.1 a UAV standing on the pad whose autopilot
+    read +0.1 m/s was never resting (Fig. 6e, field, seed 7): it flew its descent on against
+    the pad, its thrust over the ground effect lifted it off in hops, and the corner slid it
+    off (``off_pad``). A float read as a rest is caught by the spool-down
+    (``PipelineConfig.spool_catch_mps``), a climb by ``touch_rise_mps``."""
     touch_rest_s: float = 0.2
     touch_rest_again_s: float = 1.0
     """After a sensed touchdown that climbed, the next one must rest this long (PX4's own

@@ -39,6 +39,7 @@ class Action(enum.Enum):
     LAND_CLEAR = "land clear of the rover"
     AUTOPILOT_HOLD = "PX4 Hold"
     LET_GO = "let go"
+    CATCH_FALL = "catch the fall"
 
 
 class Condition(enum.Enum):
@@ -61,6 +62,7 @@ class Condition(enum.Enum):
     TARGET_LOST_LONG = "no usable estimate for lost_abort_s"
     PAD_MISSED = "low in the descent, the pad will not be under the UAV"
     TOUCHDOWN_UNCONFIRMED = "climbing after a touchdown the companion sensed, before PX4's"
+    TOUCHDOWN_FALLING = "falling after a touchdown the companion sensed, before PX4's"
     ROVER_LINK_SILENT = "no fresh landing flag"
     ROVER_LINK_SILENT_LONG = "no landing flag for rover_silent_abort_s"
     ROVER_UNSAFE = "the rover says landing is unsafe"
@@ -192,6 +194,14 @@ FAULT_TABLE: tuple[Rule, ...] = (
         "has not reported the landing: the spool-down ends, the descent is flown again, "
         "and its next sensed touchdown must rest touch_rest_again_s (1 s)",
         "landing.automaton",
+    ),
+    Rule(
+        Condition.TOUCHDOWN_FALLING,
+        Action.CATCH_FALL,
+        "sinking faster than spool_catch_mps (0.15 m/s) while the motors spool down and PX4 "
+        "has not reported the landing: the thrust rises toward the one it rested on, "
+        "spool_catch_gain_s_per_m (2) × the excess, at most spool_catch_max (1.3) × it",
+        "pipeline",
     ),
     Rule(
         Condition.TARGET_LOST_LONG,
