@@ -31,12 +31,22 @@ from emulator.camera_effects import (
     GLARE_STRENGTH,
     ExposureSteps,
     FieldCamera,
-    apply_blur,
     clip_to_rectangle,
     glare_spot,
     motion_blur_kernel,
-    shade_table,
     uav_shadow_spot,
+)
+from emulator.camera_fills import (
+    BGR,
+    NOISE_OFFSET,
+    AnyFill,
+    PixelBox,
+    ShadeFill,
+    TextureFill,
+    colour_fill,
+    compose_frame,
+    fills_box,
+    fixed_point,
 )
 from emulator.camera_lens import densify
 from emulator.camera_model import PinholeCamera
@@ -47,7 +57,6 @@ from emulator.camera_scenery import (
 )
 from emulator.scenario import CameraSpec, DisturbanceSpec, RoverSpec
 
-BGR = tuple[int, int, int]
 Indices = np.ndarray | slice
 
 TARGET_RED_BGR: BGR = (40, 35, 195)
@@ -61,11 +70,9 @@ _SOIL_BGR = np.array([72.0, 96.0, 112.0])
 TARGET_DIAMETER_M = 0.5
 _CIRCLE_VERTICES = 48
 _NEAR_M = 0.05
-_SHIFT_BITS = 4  # OpenCV's fixed-point polygon coordinates: 1/16 pixel
 _TEXTURE_SHAPE = (512, 768)
 GROUND_TEXTURE_PX_PER_M = 20.0
 _NOISE_MARGIN_PX = 64
-_NOISE_OFFSET = 128
 
 
 @dataclass(frozen=True)
@@ -93,69 +100,9 @@ class RoverBody:
     width_m: float = 1.0
 
 
-_Fill = tuple[np.ndarray, BGR, bool]  # fixed-point pixel vertices, colour, convex
 _SCALAR_POINTS = 16  # up to this many points are projected in Python floats (``_pixels``)
 _PAD_EDGE_PIECES = 6  # a distorting lens bends the pad's edges: each drawn as six segments
 _SKY_EDGE_PIECES = 8
-
-
-@dataclass(frozen=True, slots=True)
-class _TextureFill:
-    """A photograph warped onto a world plane, drawn inside its (fixed-point) outline."""
-
-    points: np.ndarray
-    texture: np.ndarray
-    homography: np.ndarray  # texture pixels → frame pixels
-
-
-@dataclass(frozen=True, slots=True)
-class _ShadeFill:
-    """A region whose pixels are darkened (``lift`` < 0: × (1 + lift)) or lifted toward white."""
-
-    points: np.ndarray
-    lift: float
-
-
-_AnyFill = _Fill | _TextureFill | _ShadeFill
-
-
-def _fill_points(fill: _AnyFill) -> np.ndarray:
-    return fill[0] if isinstance(fill, tuple) else fill.points
-
-
-def _draw_special(box: np.ndarray, fill: _TextureFill | _ShadeFill, x0: int, y0: int) -> None:
-    """Draw a textured or shading fill into ``box`` (whose top-left is frame pixel (x0, y0))."""
-    h, w = box.shape[:2]
-    local = fill.points - np.array([x0 << _SHIFT_BITS, y0 << _SHIFT_BITS], np.int32)
-    bx, by, bw, bh = cv2.boundingRect(local)
-    sx0, sy0 = max(bx >> _SHIFT_BITS, 0), max(by >> _SHIFT_BITS, 0)
-    sx1 = min(((bx + bw) >> _SHIFT_BITS) + 2, w)
-    sy1 = min(((by + bh) >> _SHIFT_BITS) + 2, h)
-    if sx1 <= sx0 or sy1 <= sy0:
-        return
-    region = box[sy0:sy1, sx0:sx1]
-    mask = np.zeros(region.shape[:2], np.uint8)
-    origin = np.array([sx0 << _SHIFT_BITS, sy0 << _SHIFT_BITS], np.int32)
-    cv2.fillPoly(mask, [local - origin], 255, cv2.LINE_8, _SHIFT_BITS)
-    if isinstance(fill, _TextureFill):
-        shift = np.array([[1.0, 0.0, -(x0 + sx0)], [0.0, 1.0, -(y0 + sy0)], [0.0, 0.0, 1.0]])
-        warped = cv2.warpPerspective(
-            fill.texture, shift @ fill.homography, (sx1 - sx0, sy1 - sy0), flags=cv2.INTER_LINEAR
-        )
-        cv2.copyTo(warped, mask, region)
-        return
-    cv2.copyTo(cv2.LUT(region, shade_table(fill.lift)), mask, region)
-
-
-def _fixed(pixels: np.ndarray) -> np.ndarray:
-    """Pixel coordinates in OpenCV's fixed point (``_SHIFT_BITS`` fractional bits)."""
-    return np.round(pixels * (1 << _SHIFT_BITS)).astype(np.int32)
-
-
-def _fill(pixels: np.ndarray, colour: BGR, convex: bool, shift_px: np.ndarray | None) -> _Fill:
-    if shift_px is not None:
-        pixels = pixels + shift_px
-    return _fixed(pixels), colour, convex
 
 
 def _circle(radius_m: float, count: int = _CIRCLE_VERTICES) -> np.ndarray:
@@ -226,7 +173,7 @@ def _sensor_noise(shape: tuple[int, int], std: float, seed: int = SCENERY_SEED) 
     """
     rng = np.random.default_rng(seed + 1)
     noise = rng.normal(0.0, std, (shape[0] + _NOISE_MARGIN_PX, shape[1] + _NOISE_MARGIN_PX, 3))
-    plane = np.clip(np.rint(noise) + _NOISE_OFFSET, 0, 255).astype(np.uint8)
+    plane = np.clip(np.rint(noise) + NOISE_OFFSET, 0, 255).astype(np.uint8)
     plane.flags.writeable = False
     return plane
 
@@ -350,10 +297,10 @@ class CameraRenderer:
 
         cam = np.asarray(uav_position_m, dtype=float)
         R_wc = self.model.camera_to_world_rotation(roll, pitch, yaw)
-        fills: list[_AnyFill] = []
+        fills: list[AnyFill] = []
         sky = self._sky_polygon(R_wc)
         if sky is not None:
-            fills.append((_fixed(sky), SKY_BGR, False))
+            fills.append((fixed_point(sky), SKY_BGR, False))
         if self._clutter:
             rows = R_wc.tolist()
             for clutter in self._clutter:
@@ -367,7 +314,7 @@ class CameraRenderer:
         if self.field is not None:
             self._project_sun(fills, cam, R_wc, rover_state)
             kernel = self._blur_kernel(t_s, cam, R_wc, rover_state)
-            rover_box = self._fills_box(fills[first_rover_fill:])
+            rover_box = fills_box(fills[first_rover_fill:], self._shape)
             if kernel is not None and rover_box is not None:
                 blur = (kernel, rover_box)
         for points_w, colour in self._occluders:
@@ -380,7 +327,7 @@ class CameraRenderer:
         return out_of_view(clutter, self._view_slopes, cam, rows)
 
     def _project_texture(
-        self, fills: list[_AnyFill], clutter: ClutterPlane, cam: np.ndarray, R_wc: np.ndarray
+        self, fills: list[AnyFill], clutter: ClutterPlane, cam: np.ndarray, R_wc: np.ndarray
     ) -> None:
         """A textured world plane: its outline (clipped to the near plane) and its homography."""
         outline_c = (clutter.outline_w - cam) @ R_wc
@@ -411,10 +358,10 @@ class CameraRenderer:
             shifted = clutter.plane.copy()
             shifted[:, 2] -= cam
             homography = k @ R_wc.T @ shifted
-        fills.append(_TextureFill(_fixed(outline_px), texture, homography))
+        fills.append(TextureFill(fixed_point(outline_px), texture, homography))
 
     def _project_sun(
-        self, fills: list[_AnyFill], cam: np.ndarray, R_wc: np.ndarray, rover: RoverState
+        self, fills: list[AnyFill], cam: np.ndarray, R_wc: np.ndarray, rover: RoverState
     ) -> None:
         """The UAV's shadow and the sun's glare where they fall on the rover's top."""
         field = self.field
@@ -453,7 +400,7 @@ class CameraRenderer:
             world[:, 2] = pad_z
             points_c = (world - cam) @ R_wc
             if points_c[:, 2].min() >= _NEAR_M:
-                fills.append(_ShadeFill(_fixed(self._pixels(points_c)), lift))
+                fills.append(ShadeFill(fixed_point(self._pixels(points_c)), lift))
 
     def _blur_kernel(
         self, t_s: float, cam: np.ndarray, R_wc: np.ndarray, rover: RoverState
@@ -485,81 +432,16 @@ class CameraRenderer:
     def _compose(
         self,
         ground: np.ndarray,
-        fills: list[_AnyFill],
+        fills: list[AnyFill],
         gain: float,
-        blur: tuple[np.ndarray, tuple[int, int, int, int]] | None = None,
+        blur: tuple[np.ndarray, PixelBox] | None = None,
     ) -> np.ndarray:
-        """Exposure and sensor noise over the ground, and the filled polygons, in one pass.
-
-        The frame is ``gain · scene + noise`` per pixel (``cv2.addWeighted``,
-        noise stored offset by 128). Outside the polygons' bounding box the
-        scene is the ground texture itself, so that part is exposed straight
-        from the texture, and only the box is copied, drawn on and exposed —
-        the same pixels as drawing into a full copy first, minus the copy and
-        the second pass, which were a sixth of a frame's cost.
-        """
+        """``compose_frame`` with a window of the noise plane drawn from the run's generator."""
         h, w = self._shape
         oy = int(self._rng.integers(0, _NOISE_MARGIN_PX))
         ox = int(self._rng.integers(0, _NOISE_MARGIN_PX))
         noise = self._noise[oy : oy + h, ox : ox + w]
-        offset = -float(_NOISE_OFFSET)
-        box_px = self._fills_box(fills)
-        if box_px is None:  # nothing drawn in the frame: the exposed ground alone
-            return cv2.addWeighted(ground, gain, noise, 1.0, offset)
-        x0, y0, x1, y1 = box_px
-        image = np.empty_like(ground)
-        # Around the box: the ground exposed straight into the frame (four bands, any empty).
-        for rows, cols in (
-            (slice(0, y0), slice(0, w)),
-            (slice(y1, h), slice(0, w)),
-            (slice(y0, y1), slice(0, x0)),
-            (slice(y0, y1), slice(x1, w)),
-        ):
-            if rows.start < rows.stop and cols.start < cols.stop:
-                cv2.addWeighted(
-                    ground[rows, cols], gain, noise[rows, cols], 1.0, offset, dst=image[rows, cols]
-                )
-        # In the box: the ground copied, drawn on, then exposed in place.
-        box = image[y0:y1, x0:x1]
-        np.copyto(box, ground[y0:y1, x0:x1])
-        origin = np.array([x0 << _SHIFT_BITS, y0 << _SHIFT_BITS], np.int32)
-        for fill in fills:
-            if not isinstance(fill, tuple):
-                _draw_special(box, fill, x0, y0)
-                continue
-            points, colour, convex = fill
-            local = points - origin
-            if convex:
-                cv2.fillConvexPoly(box, local, colour, cv2.LINE_AA, _SHIFT_BITS)
-            else:
-                cv2.fillPoly(box, [local], colour, cv2.LINE_AA, _SHIFT_BITS)
-        if blur is not None:
-            # Smeared around the rover only: what the detector looks at (static scenery
-            # blurs with the camera alone, and smearing the whole box cost 3 ms a frame).
-            kernel, (bx0, by0, bx1, by1) = blur
-            margin = kernel.shape[0]
-            apply_blur(
-                box[
-                    max(by0 - y0 - margin, 0) : max(by1 - y0 + margin, 0),
-                    max(bx0 - x0 - margin, 0) : max(bx1 - x0 + margin, 0),
-                ],
-                kernel,
-            )
-        cv2.addWeighted(box, gain, noise[y0:y1, x0:x1], 1.0, offset, dst=box)
-        return image
-
-    def _fills_box(self, fills: list[_AnyFill]) -> tuple[int, int, int, int] | None:
-        """(x0, y0, x1, y1) in the frame holding every fill, or None when none reaches it."""
-        if not fills:
-            return None
-        h, w = self._shape
-        bx, by, bw, bh = cv2.boundingRect(np.concatenate([_fill_points(f) for f in fills]))
-        # Anti-aliased edges reach a pixel past a vertex: grow the box by two.
-        x0 = max(bx >> _SHIFT_BITS, 2) - 2
-        y0 = max(by >> _SHIFT_BITS, 2) - 2
-        x1 = min(((bx + bw - 1) >> _SHIFT_BITS) + 3, w)
-        y1 = min(((by + bh - 1) >> _SHIFT_BITS) + 3, h)
-        return None if x1 <= x0 or y1 <= y0 else (x0, y0, x1, y1)
+        return compose_frame(ground, noise, fills, gain, blur)
 
     def _sky_polygon(self, R_wc: np.ndarray) -> np.ndarray | None:
         """The part of the image whose rays point upwards: the frame cut by the horizon."""
@@ -603,7 +485,7 @@ class CameraRenderer:
 
     def _project_rover(
         self,
-        fills: list[_AnyFill],
+        fills: list[AnyFill],
         cam: np.ndarray,
         R_wc: np.ndarray,
         rover: RoverState,
@@ -633,7 +515,7 @@ class CameraRenderer:
 
     def _project(
         self,
-        fills: list[_AnyFill],
+        fills: list[AnyFill],
         points_w: np.ndarray,
         polygons: Sequence[tuple[Indices, BGR]],
         cam: np.ndarray,
@@ -651,10 +533,10 @@ class CameraRenderer:
         points_c = (points_w - cam) @ R_wc
         if points_c[:, 2].min() >= _NEAR_M:
             pixels = self._pixels(points_c)
-            fixed = _fixed(pixels)  # all vertices at once; the jittered disc on its own
+            fixed = fixed_point(pixels)  # all vertices at once; the jittered disc on its own
             for indices, colour in polygons:
                 if jitter is not None and indices is self._DISC:
-                    fills.append(_fill(pixels[indices], colour, convex, jitter))
+                    fills.append(colour_fill(pixels[indices], colour, convex, jitter))
                 else:
                     fills.append((fixed[indices], colour, convex))
             return
@@ -662,7 +544,7 @@ class CameraRenderer:
             clipped = _clip_near(points_c[indices])
             if len(clipped) >= 3:
                 shift = jitter if jitter is not None and indices is self._DISC else None
-                fills.append(_fill(self._pixels(clipped), colour, convex, shift))
+                fills.append(colour_fill(self._pixels(clipped), colour, convex, shift))
 
     def _pixels(self, points_c: np.ndarray) -> np.ndarray:
         """Camera-frame points (N, 3), in front of the camera, → the pixels the lens puts them at.

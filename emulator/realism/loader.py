@@ -1,9 +1,10 @@
 """Reads a scenario's ``[realism]`` table (SPEC §5.6) into a ``RealismSpec``, refusing bad input.
 
-``emulator.scenario_loader`` calls ``parse_realism`` with its table reader,
-so errors name the file and the dotted key like every other key's. A
-``field`` profile may raise any magnitude but lower none below its SPEC
-floor: a field figure measured on a kinder world would not be a field figure.
+``emulator.scenario_loader`` calls ``parse_realism`` with its table reader
+(``emulator.scenario_fields.Table``), so errors name the file and the dotted
+key like every other key's. A ``field`` profile may raise any magnitude but
+lower none below its SPEC floor: a field figure measured on a kinder world
+would not be a field figure.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from emulator.realism.spec import (
     PROFILES,
     RealismSpec,
 )
+from emulator.scenario_fields import Range, Table, show
 
 _PROBABILITIES = frozenset({"link_loss"})
 _SIGNED = frozenset({"lens_k1", "lens_k2"})
@@ -29,7 +31,7 @@ _FRACTIONS = frozenset({"calibration_focal_error", "shadow_depth"})
 
 
 def _bounds(name: str) -> dict[str, Any]:
-    """The accepted interval of one key, as ``scenario_loader._Range`` keyword arguments."""
+    """The accepted interval of one key, as ``scenario_fields.Range`` keyword arguments."""
     if name in _SIGNED:
         return {"lo": -1.0, "hi": 1.0}
     if name in _PROBABILITIES:
@@ -43,11 +45,8 @@ def _bounds(name: str) -> dict[str, Any]:
     return {"lo": 0.0}
 
 
-def parse_realism(t: Any) -> RealismSpec:
-    """The ``[realism]`` table read through the scenario loader's ``_Table`` ``t``."""
-    # Imported here: scenario_loader imports this module, and these are its own readers.
-    from emulator.scenario_loader import _Range, _show
-
+def parse_realism(t: Table) -> RealismSpec:
+    """The ``[realism]`` table read through the scenario loader's ``Table`` ``t``."""
     names = [f.name for f in fields(RealismSpec)]
     t.allow_only(names)
     profile = t.choice("profile", "ideal", PROFILES)
@@ -58,15 +57,15 @@ def parse_realism(t: Any) -> RealismSpec:
         if isinstance(default, bool):
             values[name] = t.flag(name, default)
         elif isinstance(default, int):
-            values[name] = t.integer(name, default, _Range(lo=0))
+            values[name] = t.integer(name, default, Range(lo=0))
         else:
-            values[name] = t.number(name, default, _Range(**_bounds(name)))
+            values[name] = t.number(name, default, Range(**_bounds(name)))
     spec = replace(base, **values)
     if profile == "field":
         for name in names[1:]:
             problem = _below_floor(name, getattr(spec, name))
             if problem is not None:
-                raise t.error(name, problem, _show(t.data[name]))
+                raise t.error(name, problem, show(t.data[name]))
     return spec
 
 
