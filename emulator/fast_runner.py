@@ -37,7 +37,7 @@ from emulator.result import RunResult
 from emulator.rover_motion import RoverMotion
 from emulator.run_trace import RunTrace, UavTrace
 from emulator.scenario import LandingPolicySpec, Scenario
-from emulator.touchdown import detect_contact
+from emulator.touchdown import step_contact
 from emulator.wind import WindField
 from rover_link.landing_policy import SafetyThresholds
 from rover_link.landing_window import StraightBounds, landing_window
@@ -291,20 +291,15 @@ class FastRun:
         if z > self._pad_top_m and z > 0.0:
             return  # nothing to touch: detect_contact's own first test, without the rover
         rover = self._rover_at()
-        # PX4 clamps the velocity to the surface on contact: score the one before it.
-        records = autopilot.contacts
-        fresh = len(records) > uav.contacts_seen
-        uav.contacts_seen = len(records)
-        velocity = np.array(records[-1].velocity_mps) if fresh else state.velocity_mps
-        contact = detect_contact(
+        contact, uav.contacts_seen = step_contact(
             t_s,
             state.position_m,
-            velocity,
+            state.velocity_mps,
+            autopilot.contacts,
+            uav.contacts_seen,
             rover,
-            self.scenario.rover.pad_size_m,
-            self.scenario.vehicle.max_touchdown_speed_mps,
+            self.scenario,
             previous_z,
-            self.scenario.rover.body_size_m,
         )
         if contact is None:
             return

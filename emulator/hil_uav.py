@@ -18,8 +18,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from companion.messages import RoverState
 from emulator.hil_camera import HilCamera
 from emulator.pilot import Pilot
@@ -28,7 +26,7 @@ from emulator.px4.mavlink_link import EmulatedPx4
 from emulator.realism.uav_realism import UavRealism
 from emulator.referee import Referee
 from emulator.scenario import Scenario, UavSpec
-from emulator.touchdown import detect_contact
+from emulator.touchdown import step_contact
 
 log = logging.getLogger("emulator.hil_runner")
 
@@ -80,20 +78,15 @@ class HilUav:
             return
         if z > rover.position_m[2] and z > 0.0:
             return
-        # The vehicle clamps its velocity to the surface on contact: score the one before.
-        records = self.vehicle.contacts
-        fresh = len(records) > self.contacts_seen
-        self.contacts_seen = len(records)
-        velocity = np.array(records[-1].velocity_mps) if fresh else state.velocity_mps
-        contact = detect_contact(
+        contact, self.contacts_seen = step_contact(
             t_s,
             state.position_m,
-            velocity,
+            state.velocity_mps,
+            self.vehicle.contacts,
+            self.contacts_seen,
             rover,
-            scenario.rover.pad_size_m,
-            scenario.vehicle.max_touchdown_speed_mps,
+            scenario,
             previous,
-            scenario.rover.body_size_m,
         )
         if contact is None:
             return

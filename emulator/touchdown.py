@@ -15,11 +15,21 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from companion.messages import RoverState
+
+if TYPE_CHECKING:
+    from emulator.scenario import Scenario
+
+
+class _ContactRecord(Protocol):
+    @property
+    def velocity_mps(self) -> tuple[float, float, float]: ...
 
 
 class ContactKind(enum.Enum):
@@ -78,3 +88,34 @@ def detect_contact(
     if z <= 0.0:
         return Contact(ContactKind.OFF_PAD, t_s, offset, rel_speed)
     return None
+
+
+def step_contact(
+    t_s: float,
+    position_m: np.ndarray,
+    velocity_mps: np.ndarray,
+    records: Sequence[_ContactRecord],
+    seen: int,
+    rover: RoverState,
+    scenario: Scenario,
+    previous_z_m: float,
+) -> tuple[Contact | None, int]:
+    """``detect_contact`` for one step of a vehicle, and how many contact records are seen.
+
+    The vehicle clamps its velocity to the surface on contact and records the one it had
+    before (``records``, newest last): a contact this step is scored on that one, not on
+    the clamped velocity — the same for the fast runner's autopilot and hil's vehicle.
+    """
+    fresh = len(records) > seen
+    velocity = np.array(records[-1].velocity_mps) if fresh else velocity_mps
+    contact = detect_contact(
+        t_s,
+        position_m,
+        velocity,
+        rover,
+        scenario.rover.pad_size_m,
+        scenario.vehicle.max_touchdown_speed_mps,
+        previous_z_m,
+        scenario.rover.body_size_m,
+    )
+    return contact, len(records)
