@@ -90,7 +90,8 @@ def table(rows: list[dict], seeds: list[int]) -> str:
         lines.append(
             f"{profile}: {len(errors)}/{len(uavs)} UAVs landed, touchdown error p50 "
             f"{np.percentile(errors, 50):.2f} m, p95 {np.percentile(errors, 95):.2f} m, "
-            f"max {max(errors):.2f} m; relative speed p95 {np.percentile(speeds, 95):.2f} m/s; "
+            f"max {max(errors):.2f} m; relative speed p95 {np.percentile(speeds, 95):.2f} m/s, "
+            f"max {max(speeds):.2f} m/s; "
             f"cleared → touchdown p50/p95 {_cleared(uavs)}; unsafe {unsafe}"
         )
     return "\n".join(lines)
