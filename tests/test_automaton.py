@@ -277,27 +277,3 @@ def test_a_uav_rising_off_a_float_is_not_resting():
         telemetry, estimate = _low(t, 0.1, 0.15)
         assert a.update(telemetry, _flag(t), estimate) is None
     assert a.mode is FlightMode.LAND
-
-
-def test_sinking_before_px4_confirms_the_touchdown_flies_the_descent_again():
-    """The rest was a float 9 cm over the pad (the field campaign's sine at 7 m/s, seed 8):
-    held up by the spool-down's catch, open loop on its last tilt, the pad turned away under
-    it for 0.8 s and it touched down at 0.98 m/s. Sinking faster than touch_fall_mps for
-    touch_rise_s, the descent is flown again, closed loop; a noisy sample is no fall."""
-    a = _descending(AutomatonConfig(touch_rest_s=0.2, touch_fall_mps=0.1, touch_rise_s=0.1))
-    t = 1.0
-    while a.mode is FlightMode.LAND:
-        telemetry, estimate = _low(t, 0.09, 0.0)
-        a.update(telemetry, _flag(t), estimate)
-        t += 0.02
-    assert a.mode is FlightMode.LANDED
-    for i, vz in enumerate((-0.2, -0.05, -0.2, -0.05, -0.2, -0.05)):  # noise, not a fall
-        telemetry, estimate = _low(t + 0.02 * i, 0.09, vz)
-        assert a.update(telemetry, _flag(telemetry.t_s), estimate) is None
-    t += 0.12
-    back = None
-    for i in range(8):
-        telemetry, estimate = _low(t + 0.02 * i, 0.08 - 0.003 * i, -0.2)
-        back = back or a.update(telemetry, _flag(telemetry.t_s), estimate)
-    assert back is not None and back.to_mode is FlightMode.LAND
-    assert back.reason == "touchdown not confirmed: falling"

@@ -92,13 +92,6 @@ class AutomatonConfig:
     miss_lookahead_s: float = 0.3
     touch_rise_mps: float = 0.1
     touch_rise_s: float = 0.1
-    touch_fall_mps: float = 0.1
-    """Sinking faster than this for ``touch_rise_s`` before PX4's land detector speaks: the
-    sensed touchdown was a float, and the descent is flown again. The spool-down catches
-    the fall at once (``PipelineConfig.spool_catch_mps``), but open loop on the last tilt:
-    on the field campaign's sine at 7 m/s (2 m/s gusts, seed 8) a float 9 cm up read as a
-    rest, and held up by the catch for 0.8 s the pad turned away under it until it touched
-    down at 0.98 m/s, nearly all of it sideways."""
     """Climbing faster than this before PX4's land detector speaks: the sensed touchdown
     was a float in ground effect, and the descent is flown again. For ``touch_rise_s``: a
     bounce off the pad at the contact is not a climb."""
@@ -155,7 +148,6 @@ class LandingAutomaton:
         self._started_s: float | None = None
         self._rest_since_s: float | None = None
         self._rise_since_s: float | None = None
-        self._fall_since_s: float | None = None
         self._vz_mps: float | None = None
         self._rest_unconfirmed = False
         """A sensed touchdown of this descent climbed: the next must rest longer."""
@@ -247,11 +239,10 @@ class LandingAutomaton:
         elif mode is FlightMode.LANDED:
             if self._landed_at_s is None and telemetry.landed:
                 self._landed_at_s = t_s
-            failed = self._sensed_touchdown_failed(telemetry)
-            if failed is not None:
-                self._rest_since_s = self._rise_since_s = self._fall_since_s = None
+            if self._sensed_touchdown_failed(telemetry):
+                self._rest_since_s = self._rise_since_s = None
                 self._rest_unconfirmed = True
-                return self._switch(t_s, FlightMode.LAND, f"touchdown not confirmed: {failed}")
+                return self._switch(t_s, FlightMode.LAND, "touchdown not confirmed: climbing")
             landed_at = self._landed_at_s
             if (
                 self.config.has_goal
@@ -370,28 +361,23 @@ class LandingAutomaton:
         ahead = cfg.miss_lookahead_s
         return math.hypot(px + vx * ahead, py + vy * ahead) > cfg.miss_radius_m
 
-    def _sensed_touchdown_failed(self, telemetry: VehicleTelemetry) -> str | None:
-        """The motors are spooling down on a touchdown PX4 has not confirmed, and it climbs
-        ("climbing") or sinks ("falling"): it was floating. None while it rests.
+    def _sensed_touchdown_failed(self, telemetry: VehicleTelemetry) -> bool:
+        """The motors are spooling down on a touchdown PX4 has not confirmed, and it climbs.
 
         Found by the field campaign (2 m/s gusts, 4 m/s rover): a UAV floating 4–7 cm
         over the pad in ground effect read as resting; spooling down from its last
         thrust it first rose 0.1 m, then fell onto the pad at 1.0 m/s (hard_landing).
         """
         cfg = self.config
-        unconfirmed = not telemetry.landed and self._landed_at_s is None
-        t_s, vz = telemetry.t_s, telemetry.velocity_mps[2]
-        self._rise_since_s = _since(
-            self._rise_since_s, unconfirmed and vz > cfg.touch_rise_mps, t_s
+        rising = (
+            not telemetry.landed
+            and self._landed_at_s is None
+            and telemetry.velocity_mps[2] > cfg.touch_rise_mps
         )
-        self._fall_since_s = _since(
-            self._fall_since_s, unconfirmed and vz < -cfg.touch_fall_mps, t_s
+        self._rise_since_s = _since(self._rise_since_s, rising, telemetry.t_s)
+        return self._rise_since_s is not None and telemetry.t_s - self._rise_since_s >= (
+            cfg.touch_rise_s
         )
-        if self._rise_since_s is not None and t_s - self._rise_since_s >= cfg.touch_rise_s:
-            return "climbing"
-        if self._fall_since_s is not None and t_s - self._fall_since_s >= cfg.touch_rise_s:
-            return "falling"
-        return None
 
     def _escalation(
         self, t_s: float, tracking: bool, flag: LandingFlag | None

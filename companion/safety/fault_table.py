@@ -200,10 +200,8 @@ FAULT_TABLE: tuple[Rule, ...] = (
         Action.CATCH_FALL,
         "sinking faster than spool_catch_mps (0.15 m/s) while the motors spool down and PX4 "
         "has not reported the landing: the thrust rises toward the one it rested on, "
-        "spool_catch_gain_s_per_m (2) × the excess, at most spool_catch_max (1.3) × it; "
-        "sinking faster than touch_fall_mps (0.1 m/s) for touch_rise_s (0.1 s), the "
-        "descent is flown again and its next sensed touchdown must rest 1 s",
-        "pipeline, landing.automaton",
+        "spool_catch_gain_s_per_m (2) × the excess, at most spool_catch_max (1.3) × it",
+        "pipeline",
     ),
     Rule(
         Condition.TARGET_LOST_LONG,
