@@ -149,7 +149,7 @@ class LandingPipeline:
         self._last_thrust: float | None = None
         self._last_tilt: tuple[float, float] = (0.0, 0.0)
         self._spool_from: tuple[float, float] | None = None
-        self._rest_thrust: float | None = None
+        """(when the spool-down began, the last thrust before it)."""
 
     @property
     def takeoff_climb_m(self) -> float:
@@ -311,25 +311,25 @@ class LandingPipeline:
         if telemetry.landed or self._last_thrust is None:
             return None
         if self._spool_from is None:
-            self._rest_thrust = self._last_thrust
-            # From at most the lift the last thrust would give in the strongest ground
-            # effect (×4/3 at the pad): a UAV floating a few centimetres up that spooled
-            # down from its last thrust rose on the cushion first, 0.1-0.3 m, and the field
-            # campaign's road at 8 m/s (seed 9) then flew off the pad and back onto it.
-            factor = ground_effect_factor(self.config.controller.rotor_radius_m, 0.0)
-            self._spool_from = (telemetry.t_s, self._last_thrust / factor)
-        since, thrust = self._spool_from
+            self._spool_from = (telemetry.t_s, self._last_thrust)
+        since, rest_thrust = self._spool_from
+        # From at most the lift the last thrust would give in the strongest ground effect
+        # (×4/3 at the pad): a UAV floating a few centimetres up that spooled down from its
+        # last thrust rose on the cushion first, 0.1-0.3 m, and the field campaign's road at
+        # 8 m/s (seed 9) then flew off the pad and back onto it.
         cfg = self.config
+        start = rest_thrust / ground_effect_factor(cfg.controller.rotor_radius_m, 0.0)
         left = max(0.0, 1.0 - (telemetry.t_s - since) / cfg.spool_down_s)
         roll, pitch = self._last_tilt
-        thrust = max(thrust * left, self._catch(telemetry))
+        thrust = max(start * left, self._catch(telemetry, rest_thrust))
         return AttitudeSetpoint(telemetry.t_s, roll, pitch, telemetry.yaw_rad, 0.0, thrust)
 
-    def _catch(self, telemetry: VehicleTelemetry) -> float:
-        """The thrust that stops a spool-down's fall at ``spool_catch_mps`` (0 if not sinking)."""
+    def _catch(self, telemetry: VehicleTelemetry, rest_thrust: float) -> float:
+        """The thrust that stops a spool-down's fall at ``spool_catch_mps`` (0 if not sinking),
+        from ``rest_thrust``, the last one before the rest was sensed."""
         cfg = self.config
         excess = -telemetry.velocity_mps[2] - cfg.spool_catch_mps
-        if excess <= 0.0 or self._rest_thrust is None:
+        if excess <= 0.0:
             return 0.0
         scale = min(cfg.spool_catch_max, 1.0 + cfg.spool_catch_gain_s_per_m * excess)
-        return self._rest_thrust * scale
+        return rest_thrust * scale
